@@ -14,11 +14,16 @@
 //! - [`bounds`]: MMSE-SIC capacity, interference-free and eigen-beamforming bounds.
 
 pub mod array;
+pub mod bounds;
+pub mod channel;
 pub mod codebook;
 pub mod geometry;
 pub mod linalg;
 pub mod mimo;
+pub mod parametric;
 pub mod path;
+pub mod rng;
+pub mod search;
 pub mod tr38901;
 
 /// Complex double used throughout the link layer.

@@ -1,0 +1,759 @@
+//! Exact precoder search: the best codeword per UAV alone and the joint exhaustive search over all
+//! |P|^n codeword combinations of n selected UAVs (paper §V: the labels the diffusion model learns).
+//!
+//! Objectives over the per-UAV rates R_u (eq. `Mean_Rate_UAV`):
+//! - sum rate: max Σ_u R_u;
+//! - min rate: max min_u R_u;
+//! - min max-latency: min max_u D_u / (R_u·B) (eq. `transmission data1`, the latency term of eq.
+//!   `objective`) for data sizes D_u in bits and bandwidth B in Hz.
+//!
+//! # How it is fast and still exact
+//! With A = I + H_effᴴH_eff/σ², 1 + SINR_u = 1/[A⁻¹]_uu, so R_u = −(1/KS) Σ log₂[A⁻¹]_uu. For every UAV
+//! and codeword the scaled effective columns h = √p H w / σ are computed once, and for every pair of
+//! UAVs the inner products h_iᴴh_j of every codeword pair at every resource element. The search is a
+//! depth-first walk over the UAVs: the LDLᴴ factorisation of A and the rows of L⁻¹ are extended one UAV
+//! at a time, so a prefix of codewords is factorised once for all its completions. Per resource element
+//! the diagonal of A⁻¹ is Σ_j |(L⁻¹)_ju|²/d_j. Products of the diagonal are accumulated with exponent
+//! renormalisation, so one logarithm per UAV and combination suffices. Loops run over resource
+//! elements in structure-of-arrays form (SIMD-friendly), and rayon splits the first one or two levels.
+//! Ties are broken towards the smallest combination index (first UAV's codeword most significant), so
+//! the answer does not depend on the thread count.
+
+use crate::codebook::Codebook;
+use crate::mimo::UplinkChannel;
+use crate::LinkError;
+use rayon::prelude::*;
+
+/// What the search optimises.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Objective {
+    SumRate,
+    MinRate,
+    /// Minimise max_u bits_u / (R_u · bandwidth_hz); `bits` has one entry per selected UAV.
+    MinMaxLatency { bits: Vec<f64>, bandwidth_hz: f64 },
+}
+
+impl Objective {
+    /// Parses `sum-rate`, `min-rate` or `min-max-latency` (the latter needs bits and bandwidth).
+    pub fn name(&self) -> &'static str {
+        match self {
+            Objective::SumRate => "sum-rate",
+            Objective::MinRate => "min-rate",
+            Objective::MinMaxLatency { .. } => "min-max-latency",
+        }
+    }
+
+    /// A score where larger is better (the latency objective uses min_u R_u/D_u).
+    #[inline(always)]
+    fn score(&self, rates: &[f64]) -> f64 {
+        match self {
+            Objective::SumRate => rates.iter().sum(),
+            Objective::MinRate => rates.iter().cloned().fold(f64::INFINITY, f64::min),
+            Objective::MinMaxLatency { bits, .. } => rates
+                .iter()
+                .zip(bits)
+                .map(|(r, b)| if *b > 0.0 { r / b } else { f64::INFINITY })
+                .fold(f64::INFINITY, f64::min),
+        }
+    }
+
+    /// The reported objective value: bit/s/Hz for the rate objectives, seconds for latency.
+    pub fn value(&self, rates: &[f64]) -> f64 {
+        match self {
+            Objective::MinMaxLatency { bits, bandwidth_hz } => rates
+                .iter()
+                .zip(bits)
+                .map(|(r, b)| crate::mimo::latency_s(*b, *r, *bandwidth_hz))
+                .fold(0.0, f64::max),
+            _ => self.score(rates),
+        }
+    }
+}
+
+/// Inputs of a search.
+#[derive(Clone, Debug)]
+pub struct SearchProblem<'a> {
+    pub channel: &'a UplinkChannel,
+    pub codebook: &'a Codebook,
+    /// Selected UAVs (a_u = 1), in the order the result reports them.
+    pub uavs: Vec<usize>,
+    /// Transmit power p_u of each selected UAV (linear, same units as the channel's gain).
+    pub powers: Vec<f64>,
+    /// Noise variance σ² per receive antenna.
+    pub noise_var: f64,
+}
+
+/// The optimum.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SearchResult {
+    /// Flat codeword index per selected UAV.
+    pub codewords: Vec<usize>,
+    /// Objective value (bit/s/Hz, or seconds for min-max-latency).
+    pub objective: f64,
+    /// Rate R_u of each selected UAV at the optimum, bit/s/Hz.
+    pub rates: Vec<f64>,
+    /// Number of combinations evaluated (|P|^n).
+    pub combinations: u64,
+}
+
+/// Default cap on |P|^n, so an accidental 256⁴ search is an error, not an hour of CPU.
+pub const DEFAULT_MAX_COMBINATIONS: u64 = 1 << 30;
+
+/// Precomputed per-codeword columns and their inner products.
+struct Tables {
+    n: usize,
+    codewords: usize,
+    /// Resource elements padded to a multiple of [`LANES`]; the padding holds A = I, whose
+    /// [A⁻¹]_uu = 1 adds log₂ 1 = 0 to every rate sum.
+    res: usize,
+    /// True number of resource elements E = K·S (the divisor of the rate average).
+    res_true: usize,
+    /// 1 + ‖h_{j,c}‖² at every resource element: `[n][N][E]`.
+    diag: Vec<f64>,
+    /// h_{i,ci}ᴴ h_{j,cj} for i < j: `[pair][ci][cj][E]` split into re and im.
+    pair_re: Vec<f64>,
+    pair_im: Vec<f64>,
+}
+
+impl Tables {
+    fn new(p: &SearchProblem) -> Self {
+        let (ch, cb) = (p.channel, p.codebook);
+        let (n, nc, e_true, rx) = (p.uavs.len(), cb.len(), ch.resource_elements(), ch.rx);
+        let e_len = e_true.div_ceil(LANES) * LANES;
+        let scale: Vec<f64> = p.powers.iter().map(|&pw| (pw / p.noise_var).sqrt()).collect();
+        // cols[j][c][e][r] split into re / im.
+        let col_len = e_len * rx;
+        let mut cols_re = vec![0.0; n * nc * col_len];
+        let mut cols_im = vec![0.0; n * nc * col_len];
+        cols_re
+            .par_chunks_mut(col_len)
+            .zip(cols_im.par_chunks_mut(col_len))
+            .enumerate()
+            .for_each(|(jc, (re_out, im_out))| {
+                let (j, c) = (jc / nc, jc % nc);
+                let w = &cb.codewords[c].w;
+                for e in 0..e_true {
+                    let h = ch.matrix(p.uavs[j], e);
+                    for r in 0..rx {
+                        let v: crate::C64 = (0..ch.tx).map(|t| h[r * ch.tx + t] * w[t]).sum();
+                        re_out[e * rx + r] = v.re * scale[j];
+                        im_out[e * rx + r] = v.im * scale[j];
+                    }
+                }
+            });
+        let col = |j: usize, c: usize| (j * nc + c) * col_len;
+        let mut diag = vec![0.0; n * nc * e_len];
+        for j in 0..n {
+            for c in 0..nc {
+                for e in 0..e_len {
+                    let o = col(j, c) + e * rx;
+                    // Padding columns are zero, so their diagonal is exactly 1.
+                    let s: f64 = (0..rx)
+                        .map(|r| cols_re[o + r].powi(2) + cols_im[o + r].powi(2))
+                        .sum();
+                    diag[(j * nc + c) * e_len + e] = 1.0 + s;
+                }
+            }
+        }
+        let pairs = n * n.saturating_sub(1) / 2;
+        let block = nc * nc * e_len;
+        let mut pair_re = vec![0.0; pairs * block];
+        let mut pair_im = vec![0.0; pairs * block];
+        let pair_list: Vec<(usize, usize)> = (0..n)
+            .flat_map(|i| (i + 1..n).map(move |j| (i, j)))
+            .collect();
+        pair_re
+            .par_chunks_mut(nc * e_len)
+            .zip(pair_im.par_chunks_mut(nc * e_len))
+            .enumerate()
+            .for_each(|(row, (re_out, im_out))| {
+                let (pair, ci) = (row / nc, row % nc);
+                let (i, j) = pair_list[pair];
+                let a = col(i, ci);
+                for cj in 0..nc {
+                    let b = col(j, cj);
+                    for e in 0..e_len {
+                        let (mut sr, mut si) = (0.0, 0.0);
+                        for r in 0..rx {
+                            let (ar, ai) = (cols_re[a + e * rx + r], cols_im[a + e * rx + r]);
+                            let (br, bi) = (cols_re[b + e * rx + r], cols_im[b + e * rx + r]);
+                            // conj(a)·b
+                            sr += ar * br + ai * bi;
+                            si += ar * bi - ai * br;
+                        }
+                        re_out[cj * e_len + e] = sr;
+                        im_out[cj * e_len + e] = si;
+                    }
+                }
+            });
+        Self {
+            n,
+            codewords: nc,
+            res: e_len,
+            res_true: e_true,
+            diag,
+            pair_re,
+            pair_im,
+        }
+    }
+
+    #[inline(always)]
+    fn pair_index(&self, i: usize, j: usize) -> usize {
+        // Pairs (i, j), i < j, in row order.
+        i * (2 * self.n - i - 1) / 2 + (j - i - 1)
+    }
+
+    #[inline(always)]
+    fn diag(&self, j: usize, c: usize) -> &[f64] {
+        let o = (j * self.codewords + c) * self.res;
+        &self.diag[o..o + self.res]
+    }
+
+    #[inline(always)]
+    fn pair(&self, i: usize, j: usize, ci: usize, cj: usize) -> (&[f64], &[f64]) {
+        let nc = self.codewords;
+        let o = ((self.pair_index(i, j) * nc + ci) * nc + cj) * self.res;
+        (
+            &self.pair_re[o..o + self.res],
+            &self.pair_im[o..o + self.res],
+        )
+    }
+}
+
+/// Incremental LDLᴴ state of A for a prefix of chosen codewords, per resource element.
+struct State {
+    n: usize,
+    e: usize,
+    d: Vec<f64>,
+    dinv: Vec<f64>,
+    l_re: Vec<f64>,
+    l_im: Vec<f64>,
+    /// q[j][t] = d_t · conj(l_{j,t}).
+    q_re: Vec<f64>,
+    q_im: Vec<f64>,
+    /// Row j of L⁻¹.
+    m_re: Vec<f64>,
+    m_im: Vec<f64>,
+    /// s[j][u] = Σ_{t ≤ j} |(L⁻¹)_{t,u}|² / d_t (the diagonal of A⁻¹ once j = n − 1).
+    s: Vec<f64>,
+    choice: Vec<usize>,
+    /// Scratch row, one resource-element vector.
+    v_re: Vec<f64>,
+    v_im: Vec<f64>,
+}
+
+impl State {
+    fn new(n: usize, e: usize) -> Self {
+        let z = |k: usize| vec![0.0; k];
+        Self {
+            n,
+            e,
+            d: z(n * e),
+            dinv: z(n * e),
+            l_re: z(n * n * e),
+            l_im: z(n * n * e),
+            q_re: z(n * n * e),
+            q_im: z(n * n * e),
+            m_re: z(n * n * e),
+            m_im: z(n * n * e),
+            s: z(n * n * e),
+            choice: vec![0; n],
+            v_re: z(e),
+            v_im: z(e),
+        }
+    }
+
+    #[inline]
+    fn at(&self, j: usize, i: usize) -> usize {
+        (j * self.n + i) * self.e
+    }
+
+    /// Adds level j with codeword c (levels 0..j are already set). Every loop runs over the resource
+    /// elements of zipped slices, so it compiles to bounds-check-free SIMD.
+    #[inline(always)]
+    fn push(&mut self, t: &Tables, j: usize, c: usize) {
+        let e_len = self.e;
+        let n = self.n;
+        let row = j * n * e_len;
+        self.choice[j] = c;
+        let (d_prev, d_rest) = self.d.split_at_mut(j * e_len);
+        let (dinv_prev, dinv_rest) = self.dinv.split_at_mut(j * e_len);
+        let (d_j, dinv_j) = (&mut d_rest[..e_len], &mut dinv_rest[..e_len]);
+        let (_, l_row_re) = self.l_re.split_at_mut(row);
+        let (_, l_row_im) = self.l_im.split_at_mut(row);
+        let (q_prev_re, q_row_re) = self.q_re.split_at_mut(row);
+        let (q_prev_im, q_row_im) = self.q_im.split_at_mut(row);
+        let (m_prev_re, m_row_re) = self.m_re.split_at_mut(row);
+        let (m_prev_im, m_row_im) = self.m_im.split_at_mut(row);
+        let (s_prev, s_row) = self.s.split_at_mut(row);
+        let (v_re, v_im) = (&mut self.v_re[..], &mut self.v_im[..]);
+        let seg = |i: usize| i * e_len..(i + 1) * e_len;
+        let prev = |r: usize, i: usize| (r * n + i) * e_len..(r * n + i + 1) * e_len;
+
+        // Row j of L:  l_ji = (conj(A_ij) − Σ_{t<i} l_jt q_it) / d_i,  q_ji = d_i conj(l_ji).
+        for i in 0..j {
+            let (a_re, a_im) = t.pair(i, j, self.choice[i], c);
+            for ((v, w), (ar, ai)) in v_re.iter_mut().zip(v_im.iter_mut()).zip(a_re.iter().zip(a_im)) {
+                *v = *ar;
+                *w = -*ai;
+            }
+            for tt in 0..i {
+                let (lr, li) = (&l_row_re[seg(tt)], &l_row_im[seg(tt)]);
+                let (qr, qi) = (&q_prev_re[prev(i, tt)], &q_prev_im[prev(i, tt)]);
+                for ((v, w), ((lr, li), (qr, qi))) in v_re
+                    .iter_mut()
+                    .zip(v_im.iter_mut())
+                    .zip(lr.iter().zip(li).zip(qr.iter().zip(qi)))
+                {
+                    *v -= lr * qr - li * qi;
+                    *w -= lr * qi + li * qr;
+                }
+            }
+            let (di, dinvi) = (&d_prev[seg(i)], &dinv_prev[seg(i)]);
+            let (lr_out, rest_re) = l_row_re[i * e_len..].split_at_mut(e_len);
+            let (li_out, rest_im) = l_row_im[i * e_len..].split_at_mut(e_len);
+            let _ = (rest_re, rest_im);
+            let (qr_out, qi_out) = (&mut q_row_re[seg(i)], &mut q_row_im[seg(i)]);
+            for (((lr, li), (qr, qi)), ((v, w), (d, dv))) in lr_out
+                .iter_mut()
+                .zip(li_out.iter_mut())
+                .zip(qr_out.iter_mut().zip(qi_out.iter_mut()))
+                .zip(v_re.iter().zip(v_im.iter()).zip(di.iter().zip(dinvi)))
+            {
+                *lr = v * dv;
+                *li = w * dv;
+                *qr = d * *lr;
+                *qi = -d * *li;
+            }
+        }
+        // d_j = A_jj − Σ_t Re(l_jt q_jt)  (= A_jj − Σ_t d_t |l_jt|²).
+        d_j.copy_from_slice(t.diag(j, c));
+        for tt in 0..j {
+            let (lr, li) = (&l_row_re[seg(tt)], &l_row_im[seg(tt)]);
+            let (qr, qi) = (&q_row_re[seg(tt)], &q_row_im[seg(tt)]);
+            for (d, ((lr, li), (qr, qi))) in d_j.iter_mut().zip(lr.iter().zip(li).zip(qr.iter().zip(qi))) {
+                *d -= lr * qr - li * qi;
+            }
+        }
+        // A ≥ I, so every Schur complement is ≥ 1; the clamp only absorbs rounding.
+        for (d, dv) in d_j.iter_mut().zip(dinv_j.iter_mut()) {
+            *d = d.max(1.0);
+            *dv = 1.0 / *d;
+        }
+        // Row j of M = L⁻¹:  m_ji = −(l_ji + Σ_{i<t<j} l_jt m_ti).
+        for i in 0..j {
+            let (mr_out, mi_out) = (&mut m_row_re[seg(i)], &mut m_row_im[seg(i)]);
+            for ((m, w), (lr, li)) in mr_out
+                .iter_mut()
+                .zip(mi_out.iter_mut())
+                .zip(l_row_re[seg(i)].iter().zip(&l_row_im[seg(i)]))
+            {
+                *m = -lr;
+                *w = -li;
+            }
+            for tt in i + 1..j {
+                let (lr, li) = (&l_row_re[seg(tt)], &l_row_im[seg(tt)]);
+                let (pr, pi) = (&m_prev_re[prev(tt, i)], &m_prev_im[prev(tt, i)]);
+                for ((m, w), ((lr, li), (pr, pi))) in mr_out
+                    .iter_mut()
+                    .zip(mi_out.iter_mut())
+                    .zip(lr.iter().zip(li).zip(pr.iter().zip(pi)))
+                {
+                    *m -= lr * pr - li * pi;
+                    *w -= lr * pi + li * pr;
+                }
+            }
+        }
+        // s_ju = s_{j−1,u} + |m_ju|²/d_j,  s_jj = 1/d_j.
+        for u in 0..j {
+            let sp = &s_prev[prev(j - 1, u)];
+            let (mr, mi) = (&m_row_re[seg(u)], &m_row_im[seg(u)]);
+            for ((s, sp), ((mr, mi), dv)) in s_row[seg(u)]
+                .iter_mut()
+                .zip(sp)
+                .zip(mr.iter().zip(mi).zip(dinv_j.iter()))
+            {
+                *s = sp + (mr * mr + mi * mi) * dv;
+            }
+        }
+        s_row[seg(j)].copy_from_slice(dinv_j);
+    }
+
+    /// R_u of every UAV once all n levels are set: −(1/E) Σ_e log₂ [A⁻¹]_uu.
+    #[inline(always)]
+    fn rates(&self, res_true: usize, out: &mut [f64]) {
+        let last = self.n - 1;
+        for (u, r) in out.iter_mut().enumerate() {
+            let o = self.at(last, u);
+            *r = -log2_product(&self.s[o..o + self.e]) / res_true as f64;
+        }
+    }
+
+    /// Rates for leaf codeword `c` with the fused kernel for N = n levels: levels 0..N−1 must be set;
+    /// level N−1 is computed in registers, one block of [`LANES`] resource elements at a time.
+    #[inline(always)]
+    fn leaf_rates<const N: usize>(&mut self, t: &Tables, c: usize, out: &mut [f64]) {
+        let j = N - 1;
+        let e_len = self.e;
+        let n = self.n;
+        let at = |r: usize, i: usize, e0: usize| (r * n + i) * e_len + e0;
+        let mut prod = [[1.0f64; LANES]; N];
+        let mut exps = [[0i64; LANES]; N];
+        let mut pairs: [(&[f64], &[f64]); N] = [(&[], &[]); N];
+        for (i, p) in pairs.iter_mut().enumerate().take(j) {
+            *p = t.pair(i, j, self.choice[i], c);
+        }
+        let a_jj = t.diag(j, c);
+        for (block, e0) in (0..e_len).step_by(LANES).enumerate() {
+            let lanes = |v: &[f64], o: usize| -> [f64; LANES] {
+                let mut x = [0.0; LANES];
+                x.copy_from_slice(&v[o..o + LANES]);
+                x
+            };
+            let mut l_re = [[0.0; LANES]; N];
+            let mut l_im = [[0.0; LANES]; N];
+            for i in 0..j {
+                let (mut v_re, a_im) = (lanes(pairs[i].0, e0), lanes(pairs[i].1, e0));
+                let mut v_im = a_im.map(|x| -x);
+                for tt in 0..i {
+                    let (q_re, q_im) = (lanes(&self.q_re, at(i, tt, e0)), lanes(&self.q_im, at(i, tt, e0)));
+                    for x in 0..LANES {
+                        v_re[x] -= l_re[tt][x] * q_re[x] - l_im[tt][x] * q_im[x];
+                        v_im[x] -= l_re[tt][x] * q_im[x] + l_im[tt][x] * q_re[x];
+                    }
+                }
+                let dinv = lanes(&self.dinv, i * e_len + e0);
+                for x in 0..LANES {
+                    l_re[i][x] = v_re[x] * dinv[x];
+                    l_im[i][x] = v_im[x] * dinv[x];
+                }
+            }
+            let mut d = lanes(a_jj, e0);
+            for tt in 0..j {
+                let d_t = lanes(&self.d, tt * e_len + e0);
+                for x in 0..LANES {
+                    d[x] -= d_t[x] * (l_re[tt][x] * l_re[tt][x] + l_im[tt][x] * l_im[tt][x]);
+                }
+            }
+            let dinv = d.map(|v| 1.0 / v.max(1.0));
+            for i in 0..j {
+                let (mut m_re, mut m_im) = (l_re[i].map(|v| -v), l_im[i].map(|v| -v));
+                for tt in i + 1..j {
+                    let (p_re, p_im) = (lanes(&self.m_re, at(tt, i, e0)), lanes(&self.m_im, at(tt, i, e0)));
+                    for x in 0..LANES {
+                        m_re[x] -= l_re[tt][x] * p_re[x] - l_im[tt][x] * p_im[x];
+                        m_im[x] -= l_re[tt][x] * p_im[x] + l_im[tt][x] * p_re[x];
+                    }
+                }
+                let s_prev = lanes(&self.s, at(j - 1, i, e0));
+                for x in 0..LANES {
+                    let diag = s_prev[x] + (m_re[x] * m_re[x] + m_im[x] * m_im[x]) * dinv[x];
+                    prod[i][x] *= diag.max(1e-18);
+                }
+            }
+            for x in 0..LANES {
+                prod[j][x] *= dinv[x].max(1e-18);
+            }
+            // Renormalise every 16 blocks: 16 factors ≥ 1e−18 cannot underflow.
+            if block % 16 == 15 {
+                for u in 0..N {
+                    renormalise(&mut prod[u], &mut exps[u]);
+                }
+            }
+        }
+        for u in 0..N {
+            renormalise(&mut prod[u], &mut exps[u]);
+            let mantissa: f64 = prod[u].iter().product();
+            let exponent: i64 = exps[u].iter().sum();
+            out[u] = -(mantissa.log2() + exponent as f64) / t.res_true as f64;
+        }
+    }
+}
+
+/// SIMD width of the fused leaf kernel (resource elements per block).
+const LANES: usize = 8;
+
+/// Moves the binary exponent of each lane into `exps`, leaving mantissas in [1, 2).
+#[inline(always)]
+fn renormalise(prod: &mut [f64; LANES], exps: &mut [i64; LANES]) {
+    const EXP_MASK: u64 = 0x7ff << 52;
+    for x in 0..LANES {
+        let bits = prod[x].to_bits();
+        exps[x] += ((bits & EXP_MASK) >> 52) as i64 - 1023;
+        prod[x] = f64::from_bits((bits & !EXP_MASK) | (1023u64 << 52));
+    }
+}
+
+/// log₂ Π x_i for x_i ∈ (0, 1], with one logarithm: products of 16 are renormalised through the
+/// exponent bits. Values are clamped below at 1e−18 (SINR ≤ 180 dB) so no chunk can underflow.
+#[inline(always)]
+fn log2_product(values: &[f64]) -> f64 {
+    const EXP_MASK: u64 = 0x7ff << 52;
+    let mut mantissa = 1.0f64;
+    let mut exponent: i64 = 0;
+    for chunk in values.chunks(16) {
+        for &v in chunk {
+            mantissa *= v.max(1e-18);
+        }
+        let bits = mantissa.to_bits();
+        exponent += ((bits & EXP_MASK) >> 52) as i64 - 1023;
+        mantissa = f64::from_bits((bits & !EXP_MASK) | (1023u64 << 52));
+    }
+    mantissa.log2() + exponent as f64
+}
+
+#[derive(Clone, Copy, Debug)]
+struct Best {
+    score: f64,
+    index: u64,
+}
+
+impl Best {
+    const NONE: Best = Best {
+        score: f64::NEG_INFINITY,
+        index: u64::MAX,
+    };
+
+    fn better(self, other: Best) -> Best {
+        if other.score > self.score || (other.score == self.score && other.index < self.index) {
+            other
+        } else {
+            self
+        }
+    }
+}
+
+fn validate(p: &SearchProblem, objective: &Objective) -> Result<(), LinkError> {
+    let ch = p.channel;
+    if p.uavs.is_empty() {
+        return Err(LinkError::InvalidParameter("select at least one UAV".into()));
+    }
+    if p.codebook.is_empty() {
+        return Err(LinkError::InvalidParameter("empty codebook".into()));
+    }
+    if p.codebook.ports() != ch.tx {
+        return Err(LinkError::Shape(format!(
+            "codebook has {} ports but the channel has {} transmit antennas",
+            p.codebook.ports(),
+            ch.tx
+        )));
+    }
+    if !(p.noise_var.is_finite() && p.noise_var > 0.0) {
+        return Err(LinkError::InvalidParameter(format!(
+            "noise variance must be positive and finite, got {}",
+            p.noise_var
+        )));
+    }
+    if p.powers.len() != p.uavs.len() {
+        return Err(LinkError::Shape(format!(
+            "{} powers for {} UAVs",
+            p.powers.len(),
+            p.uavs.len()
+        )));
+    }
+    for (i, &u) in p.uavs.iter().enumerate() {
+        if u >= ch.uavs {
+            return Err(LinkError::InvalidParameter(format!(
+                "UAV index {u} out of range: the channel has {} UAVs (0..{})",
+                ch.uavs,
+                ch.uavs - 1
+            )));
+        }
+        if p.uavs[..i].contains(&u) {
+            return Err(LinkError::InvalidParameter(format!("UAV {u} selected twice")));
+        }
+        if !(p.powers[i].is_finite() && p.powers[i] > 0.0) {
+            return Err(LinkError::InvalidParameter(format!(
+                "power of UAV {u} must be positive and finite, got {}",
+                p.powers[i]
+            )));
+        }
+    }
+    if let Objective::MinMaxLatency { bits, bandwidth_hz } = objective {
+        if bits.len() != p.uavs.len() {
+            return Err(LinkError::Shape(format!(
+                "min-max-latency needs one data size per selected UAV: {} given for {} UAVs",
+                bits.len(),
+                p.uavs.len()
+            )));
+        }
+        if bits.iter().any(|b| !(b.is_finite() && *b >= 0.0)) {
+            return Err(LinkError::InvalidParameter(format!(
+                "data sizes must be finite and ≥ 0 bits, got {bits:?}"
+            )));
+        }
+        if !(bandwidth_hz.is_finite() && *bandwidth_hz > 0.0) {
+            return Err(LinkError::InvalidParameter(format!(
+                "bandwidth must be positive, got {bandwidth_hz} Hz"
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// Number of combinations |P|^n, or `None` on overflow.
+pub fn combination_count(codewords: usize, uavs: usize) -> Option<u64> {
+    (0..uavs).try_fold(1u64, |acc, _| acc.checked_mul(codewords as u64))
+}
+
+/// Joint exhaustive search: the true optimum over all |P|^n combinations.
+pub fn exhaustive_search(
+    p: &SearchProblem,
+    objective: &Objective,
+    max_combinations: u64,
+) -> Result<SearchResult, LinkError> {
+    validate(p, objective)?;
+    let (n, nc) = (p.uavs.len(), p.codebook.len());
+    let combinations = combination_count(nc, n)
+        .filter(|&c| c <= max_combinations)
+        .ok_or_else(|| {
+            LinkError::InvalidParameter(format!(
+                "{nc}^{n} combinations exceed the limit of {max_combinations}; select fewer UAVs or raise the limit"
+            ))
+        })?;
+    let tables = Tables::new(p);
+    let e = tables.res;
+    // Split the first `split` levels across threads.
+    let split = if n >= 3 { 2 } else { 1 }.min(n);
+    let tasks = nc.pow(split as u32);
+    let best = (0..tasks)
+        .into_par_iter()
+        .map(|task| run_task_dispatch(&tables, objective, n, split, task))
+        .reduce(|| Best::NONE, Best::better);
+    // Decode and re-evaluate the optimum's rates exactly from the tables.
+    let mut codewords = vec![0; n];
+    let mut rest = best.index;
+    for slot in codewords.iter_mut().rev() {
+        *slot = (rest % nc as u64) as usize;
+        rest /= nc as u64;
+    }
+    let mut state = State::new(n, e);
+    for (j, &c) in codewords.iter().enumerate() {
+        state.push(&tables, j, c);
+    }
+    let mut rates = vec![0.0; n];
+    state.rates(tables.res_true, &mut rates);
+    Ok(SearchResult {
+        objective: objective.value(&rates),
+        codewords,
+        rates,
+        combinations,
+    })
+}
+
+/// Runs one task with AVX2 + FMA code when the CPU has it (same algorithm, wider SIMD).
+fn run_task_dispatch(t: &Tables, objective: &Objective, n: usize, split: usize, task: usize) -> Best {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+            // SAFETY: the CPU supports the features the function was compiled for (checked above).
+            return unsafe { run_task_avx2(t, objective, n, split, task) };
+        }
+    }
+    run_task(t, objective, n, split, task)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn run_task_avx2(t: &Tables, objective: &Objective, n: usize, split: usize, task: usize) -> Best {
+    run_task(t, objective, n, split, task)
+}
+
+/// Fixes the first `split` codewords from `task` and searches all completions.
+#[inline(always)]
+fn run_task(t: &Tables, objective: &Objective, n: usize, split: usize, task: usize) -> Best {
+    let nc = t.codewords;
+    let mut state = State::new(n, t.res);
+    let mut rates = vec![0.0; n];
+    let mut best = Best::NONE;
+    let mut rest = task;
+    let mut prefix = vec![0; split];
+    for slot in prefix.iter_mut().rev() {
+        *slot = rest % nc;
+        rest /= nc;
+    }
+    for (j, &c) in prefix.iter().enumerate() {
+        state.push(t, j, c);
+    }
+    let mut index = task as u64 * (nc as u64).pow((n - split) as u32);
+    if split == n {
+        state.rates(t.res_true, &mut rates);
+        return Best {
+            score: objective.score(&rates),
+            index,
+        };
+    }
+    // Odometer over the remaining levels; after an increment only the changed levels are refactorised.
+    // The leaf level runs in the fused kernel for n ≤ 8, otherwise through `push`.
+    let mut code = vec![0usize; n];
+    let fused = (2..=8).contains(&n);
+    for j in split..n - usize::from(fused) {
+        state.push(t, j, 0);
+    }
+    loop {
+        if fused {
+            let c = code[n - 1];
+            match n {
+                2 => state.leaf_rates::<2>(t, c, &mut rates),
+                3 => state.leaf_rates::<3>(t, c, &mut rates),
+                4 => state.leaf_rates::<4>(t, c, &mut rates),
+                5 => state.leaf_rates::<5>(t, c, &mut rates),
+                6 => state.leaf_rates::<6>(t, c, &mut rates),
+                7 => state.leaf_rates::<7>(t, c, &mut rates),
+                _ => state.leaf_rates::<8>(t, c, &mut rates),
+            }
+        } else {
+            state.rates(t.res_true, &mut rates);
+        }
+        let score = objective.score(&rates);
+        if score > best.score {
+            best = Best { score, index };
+        }
+        index += 1;
+        let mut j = n - 1;
+        loop {
+            code[j] += 1;
+            if code[j] < nc {
+                break;
+            }
+            if j == split {
+                return best;
+            }
+            code[j] = 0;
+            j -= 1;
+        }
+        for (jj, &c) in code.iter().enumerate().take(n - usize::from(fused)).skip(j) {
+            state.push(t, jj, c);
+        }
+    }
+}
+
+/// Best codeword for one UAV transmitting alone: argmax_c R_u(c) (single-user search).
+pub fn best_single(
+    channel: &UplinkChannel,
+    codebook: &Codebook,
+    uav: usize,
+    power: f64,
+    noise_var: f64,
+) -> Result<SearchResult, LinkError> {
+    let p = SearchProblem {
+        channel,
+        codebook,
+        uavs: vec![uav],
+        powers: vec![power],
+        noise_var,
+    };
+    exhaustive_search(&p, &Objective::SumRate, u64::MAX)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn log2_product_matches_sum_of_logs() {
+        let v: Vec<f64> = (1..100).map(|i| 1.0 / (1.0 + i as f64 * 37.0)).collect();
+        let direct: f64 = v.iter().map(|x| x.log2()).sum();
+        assert!((log2_product(&v) - direct).abs() < 1e-9);
+    }
+}
