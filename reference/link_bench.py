@@ -4,6 +4,7 @@
   python3 reference/link_bench.py --channel FILE.npy --noise-var X \
       [--uavs 0,1,2,3] [--objective sum-rate] [--repeat 3] --json
   python3 reference/link_bench.py --sinr-evals N [--noise-var X] --json
+  python3 reference/link_bench.py --synth DIR [--check H.npy] [--repeat 20] --json
 
 Channel .npy (complex128): [frame, uav, subcarrier, symbol, rx, tx] (frame 0
 is used) or [uav, subcarrier, rx, tx] (one symbol).
@@ -20,6 +21,22 @@ combinations and over the n x n matrix entries):
      (closed form SINR_u = 1/[M^-1]_uu - 1)
   6. objective per combination, best = first among exact ties (product
      order, first selected UAV most significant digit).
+
+Channel synthesis (--synth DIR, the peer of bhu_link::path::frequency_response;
+DIR as written by `cargo run --release -p bhu-link --example export_rays -- DIR`):
+  DIR/spatial.npy               complex128 [rays, rx, tx]  S_n (ray_spatial_matrix)
+  DIR/delay_s.npy               [rays]                     tau_n
+  DIR/ue_dir_unit.npy           [rays, 3]                  r_n (unit, at the UAV)
+  DIR/displacement_m.npy        [symbols, 3]               dx_s
+  DIR/subcarrier_offsets_hz.npy [K]                        f_k
+  DIR/carrier_hz.npy            scalar                     f_c (lambda = c / f_c)
+  H[k,s,r,t] = sum_n S_n[r,t] exp(j 2pi r_n.dx_s / lambda) exp(-j 2pi f_k tau_n)
+computed with one np.einsum (optimize=True) after the two phase tables
+(--synth-method matmul: the phase product [K*S, rays] @ S [rays, rx*tx]
+through BLAS instead; numpy's einsum does not use BLAS for this contraction);
+the time is best-of-repeat of that whole step (loading excluded). --check H.npy
+compares with a Rust-produced H [K, symbols, rx, tx] (max abs difference and
+that over max |H|; exit status 1 above --check-rtol).
 """
 
 from __future__ import annotations
@@ -198,6 +215,89 @@ def sinr_evals(n_evals, sigma2, rx=8, U=4, seed=1, chunk=1 << 16):
     return el, acc
 
 
+SPEED_OF_LIGHT_M_S = 299_792_458.0
+SYNTH_FILES = ("spatial", "delay_s", "ue_dir_unit", "displacement_m",
+               "subcarrier_offsets_hz", "carrier_hz")
+
+
+def load_rays(directory):
+    """The per-ray inputs of --synth from DIR/<name>.npy, shapes checked."""
+    import os
+    arrs = {}
+    for name in SYNTH_FILES:
+        path = os.path.join(directory, name + ".npy")
+        if not os.path.exists(path):
+            raise SystemExit(f"--synth: missing {path}")
+        arrs[name] = np.load(path)
+    S = np.ascontiguousarray(arrs["spatial"].astype(np.complex128, copy=False))
+    tau = np.asarray(arrs["delay_s"], dtype=np.float64).reshape(-1)
+    rhat = np.asarray(arrs["ue_dir_unit"], dtype=np.float64)
+    dx = np.asarray(arrs["displacement_m"], dtype=np.float64)
+    f = np.asarray(arrs["subcarrier_offsets_hz"], dtype=np.float64).reshape(-1)
+    fc = float(np.asarray(arrs["carrier_hz"]).reshape(-1)[0])
+    n = S.shape[0]
+    if S.ndim != 3 or tau.shape != (n,) or rhat.shape != (n, 3) or dx.ndim != 2 \
+            or dx.shape[1] != 3:
+        raise SystemExit(f"--synth: inconsistent shapes spatial {S.shape}, delay_s "
+                         f"{tau.shape}, ue_dir_unit {rhat.shape}, displacement_m {dx.shape}")
+    return S, tau, rhat, dx, f, fc
+
+
+def synthesise(S, tau, rhat, dx, f, fc, method="einsum"):
+    """H[k,s,r,t] = sum_n S[n,r,t] exp(j2pi rhat_n.dx_s/lambda) exp(-j2pi f_k tau_n).
+
+    method "einsum": one np.einsum over the three factors (as specified);
+    "matmul": the phase product [K*S, N] times S [N, rx*tx] through BLAS."""
+    lam = SPEED_OF_LIGHT_M_S / fc
+    drift = np.exp(2j * np.pi * (dx @ rhat.T) / lam)          # [S, N]
+    delay = np.exp(-2j * np.pi * np.outer(f, tau))            # [K, N]
+    if method == "einsum":
+        return np.einsum("kn,sn,nrt->ksrt", delay, drift, S, optimize=True)
+    if method == "matmul":
+        n, rx, tx = S.shape
+        phase = (delay[:, None, :] * drift[None, :, :]).reshape(-1, n)
+        return (phase @ S.reshape(n, rx * tx)).reshape(f.size, dx.shape[0], rx, tx)
+    raise ValueError(method)
+
+
+def synth_mode(a):
+    S, tau, rhat, dx, f, fc = load_rays(a.synth)
+    repeat = 20 if a.repeat is None else a.repeat
+    times = []
+    H = None
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        H = synthesise(S, tau, rhat, dx, f, fc, a.synth_method)
+        times.append(time.perf_counter() - t0)
+    res = {"mode": "synth", "method": a.synth_method,
+           "elapsed_s": min(times), "shape": list(H.shape),
+           "rays": int(S.shape[0]), "delay_taps": int(np.unique(tau).size),
+           "repeat": repeat, "median_s": float(np.median(times)),
+           "numpy": np.__version__}
+    ok = True
+    if a.check:
+        ref = np.load(a.check)
+        if ref.shape != H.shape:
+            raise SystemExit(f"--check: shape {ref.shape} differs from {H.shape}")
+        diff = float(np.max(np.abs(H - ref)))
+        scale = float(np.max(np.abs(ref)))
+        rel = diff / scale if scale > 0 else diff
+        ok = rel <= a.check_rtol
+        res["check"] = {"file": a.check, "max_abs_diff": diff, "max_abs_ref": scale,
+                        "rel_diff": rel, "rtol": a.check_rtol, "ok": ok}
+    if a.json:
+        print(json.dumps(res))
+    else:
+        print(f"synthesised H {tuple(H.shape)} from {S.shape[0]} rays in "
+              f"{res['elapsed_s'] * 1e3:.3f} ms (best of {repeat})")
+        if "check" in res:
+            c = res["check"]
+            print(f"check vs {a.check}: max |diff| {c['max_abs_diff']:.3e}, "
+                  f"relative {c['rel_diff']:.3e} ({'ok' if ok else 'FAIL'})")
+    if not ok:
+        sys.exit(1)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -215,10 +315,27 @@ def main(argv=None):
     ap.add_argument("--inverse", choices=["inv", "chol"], default="inv")
     ap.add_argument("--chunk-elems", type=int, default=1 << 15,
                     help="matrices per chunk (combinations x K*S)")
-    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--repeat", type=int, default=None,
+                    help="best-of repetitions (default 3; 20 for --synth)")
     ap.add_argument("--sinr-evals", type=int, default=None)
+    ap.add_argument("--synth", metavar="DIR", default=None,
+                    help="time the channel synthesis from DIR/*.npy (see above)")
+    ap.add_argument("--synth-method", choices=["einsum", "matmul"], default="einsum",
+                    help="with --synth: one np.einsum (default) or a BLAS matmul")
+    ap.add_argument("--check", metavar="H.npy", default=None,
+                    help="with --synth: compare with this [K, S, rx, tx] response")
+    ap.add_argument("--check-rtol", type=float, default=1e-10,
+                    help="with --check: largest accepted max|diff| / max|H|")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
+
+    if a.check and not a.synth:
+        ap.error("--check needs --synth")
+    if a.synth is not None:
+        synth_mode(a)
+        return
+    if a.repeat is None:
+        a.repeat = 3
 
     if a.sinr_evals is not None:
         times = []

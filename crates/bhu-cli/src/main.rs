@@ -1,1 +1,47 @@
-fn main() {}
+//! `bhu` — communication-efficient multi-UAV cooperative perception, one binary.
+
+mod demo;
+mod link;
+mod output;
+mod plot;
+
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+/// bhu: several UAVs watch ground traffic from 50 m, send their most informative pixels over a
+/// multi-user MIMO uplink, and a ground server fuses the views into a bird's-eye view.
+///
+/// Units: frequencies in Hz, powers in dBm (configs) or W (channel files), noise variance σ² in the
+/// channel file's units, rates in bit/s/Hz, throughput in bit/s, latency in s, data sizes in bits.
+#[derive(Parser, Debug)]
+#[command(name = "bhu", version, about, long_about = None, propagate_version = true)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Run the end-to-end demonstration on built-in defaults (today: the link layer — 4 UAVs at
+    /// 50 m, one BS, a few frames of TR 38.901 UMa-AV channels, exact precoder search, rates,
+    /// latencies and bounds). Writes its tables and plots to --out.
+    Demo(demo::DemoArgs),
+    /// The wireless link layer: 3GPP aerial channels, Type-I codebook, MU-MIMO MMSE, exact search.
+    #[command(subcommand)]
+    Link(link::LinkCommand),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Demo(args) => demo::run(&args),
+        Command::Link(cmd) => link::run(cmd),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

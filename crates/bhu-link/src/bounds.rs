@@ -77,13 +77,19 @@ pub fn interference_free_rates(
 }
 
 /// Eigen-beamforming rate of each UAV alone.
-pub fn eigen_rates(channel: &UplinkChannel, uavs: &[usize], powers: &[f64], noise_var: f64) -> Vec<f64> {
+pub fn eigen_rates(
+    channel: &UplinkChannel,
+    uavs: &[usize],
+    powers: &[f64],
+    noise_var: f64,
+) -> Vec<f64> {
     uavs.iter()
         .zip(powers)
         .map(|(&u, &p)| {
             let total: f64 = (0..channel.resource_elements())
                 .map(|re| {
-                    let h = CMatrix::from_rows(channel.rx, channel.tx, channel.matrix(u, re).to_vec());
+                    let h =
+                        CMatrix::from_rows(channel.rx, channel.tx, channel.matrix(u, re).to_vec());
                     let lambda = hermitian_max_eigenvalue(&h.gram()).max(0.0);
                     (1.0 + p * lambda / noise_var).log2()
                 })

@@ -248,7 +248,11 @@ impl LinkConfig {
             if !k_factor_db.is_finite() || *paths > 4096 {
                 return bad(format!("parametric k_factor_db must be finite and paths ≤ 4096, got {k_factor_db}, {paths}"));
             }
-            if !(delay_spread_s.is_finite() && *delay_spread_s >= 0.0 && angle_spread_deg.is_finite() && *angle_spread_deg >= 0.0) {
+            if !(delay_spread_s.is_finite()
+                && *delay_spread_s >= 0.0
+                && angle_spread_deg.is_finite()
+                && *angle_spread_deg >= 0.0)
+            {
                 return bad("parametric delay_spread_s and angle_spread_deg must be ≥ 0".into());
             }
         }
@@ -282,9 +286,7 @@ impl LinkConfig {
             UavPanelOrientation::FacingBs => {
                 Orientation::facing(self.uav_positions_m[u], self.bs_position_m)
             }
-            UavPanelOrientation::Down => {
-                Orientation::new(0.0, std::f64::consts::FRAC_PI_2, 0.0)
-            }
+            UavPanelOrientation::Down => Orientation::new(0.0, std::f64::consts::FRAC_PI_2, 0.0),
         }
     }
 }
@@ -382,36 +384,42 @@ impl ChannelSimulator {
         let offsets = subcarrier_offsets_hz(c.subcarriers, c.subcarrier_spacing_hz);
         let times = symbol_times_s(c.symbols, c.subcarrier_spacing_hz);
         let amp = c.power_per_re_w().sqrt();
-        let per_uav: Vec<Result<(Vec<C64>, LargeScale, Vec3), LinkError>> = (0..c.uav_positions_m.len())
-            .into_par_iter()
-            .map(|u| {
-                let path = self.drift_path(drop, u, within + 1);
-                let (x0, x1) = (path[within], path[within + 1]);
-                // Velocity of the drift between this frame and the next gives the within-frame motion.
-                let v: Vec3 = std::array::from_fn(|i| (x1[i] - x0[i]) / c.frame_interval_s);
-                let displacement: Vec<Vec3> = times
-                    .iter()
-                    .map(|t| std::array::from_fn(|i| x0[i] + v[i] * t))
-                    .collect();
-                let position = std::array::from_fn(|i| c.uav_positions_m[u][i] + x0[i]);
-                let (mut h, ls) = match &c.model {
-                    ChannelModel::Parametric { .. } => self.parametric_link(drop, u, &offsets, &times, x0)?,
-                    _ => {
-                        let (rays, ls) = self.link_rays(drop, u)?;
-                        let ends = LinkEnds {
-                            bs_array: &c.bs_array,
-                            bs_orientation: c.bs_orientation(),
-                            ue_array: &c.uav_array,
-                            ue_orientation: c.uav_orientation(u),
-                            carrier_hz: c.carrier_hz,
-                        };
-                        (frequency_response(&rays, &ends, &offsets, &times, &displacement), ls)
-                    }
-                };
-                h.iter_mut().for_each(|x| *x *= amp);
-                Ok((h, ls, position))
-            })
-            .collect();
+        let per_uav: Vec<Result<(Vec<C64>, LargeScale, Vec3), LinkError>> =
+            (0..c.uav_positions_m.len())
+                .into_par_iter()
+                .map(|u| {
+                    let path = self.drift_path(drop, u, within + 1);
+                    let (x0, x1) = (path[within], path[within + 1]);
+                    // Velocity of the drift between this frame and the next gives the within-frame motion.
+                    let v: Vec3 = std::array::from_fn(|i| (x1[i] - x0[i]) / c.frame_interval_s);
+                    let displacement: Vec<Vec3> = times
+                        .iter()
+                        .map(|t| std::array::from_fn(|i| x0[i] + v[i] * t))
+                        .collect();
+                    let position = std::array::from_fn(|i| c.uav_positions_m[u][i] + x0[i]);
+                    let (mut h, ls) = match &c.model {
+                        ChannelModel::Parametric { .. } => {
+                            self.parametric_link(drop, u, &offsets, &times, x0)?
+                        }
+                        _ => {
+                            let (rays, ls) = self.link_rays(drop, u)?;
+                            let ends = LinkEnds {
+                                bs_array: &c.bs_array,
+                                bs_orientation: c.bs_orientation(),
+                                ue_array: &c.uav_array,
+                                ue_orientation: c.uav_orientation(u),
+                                carrier_hz: c.carrier_hz,
+                            };
+                            (
+                                frequency_response(&rays, &ends, &offsets, &times, &displacement),
+                                ls,
+                            )
+                        }
+                    };
+                    h.iter_mut().for_each(|x| *x *= amp);
+                    Ok((h, ls, position))
+                })
+                .collect();
         let mut data = Vec::new();
         let mut large_scale = Vec::new();
         let mut positions_m = Vec::new();

@@ -204,7 +204,10 @@ mod tests {
         assert_eq!(Codebook::for_ports(2).unwrap().len(), 4);
         assert_eq!(Codebook::for_ports(4).unwrap().len(), 32);
         assert_eq!(Codebook::for_ports(8).unwrap().len(), 256);
-        assert_eq!(Codebook::new(CodebookConfig::standard(4, 1)).unwrap().len(), 64);
+        assert_eq!(
+            Codebook::new(CodebookConfig::standard(4, 1)).unwrap().len(),
+            64
+        );
         assert!(Codebook::for_ports(6).is_err());
         assert!(CodebookConfig::standard(5, 1).validate(false).is_err());
     }

@@ -112,7 +112,11 @@ impl Orientation {
     /// Panel boresight towards `target` from `from` (bearing and downtilt, slant 0).
     pub fn facing(from: Vec3, target: Vec3) -> Self {
         let d = Direction::from_vector(sub(target, from));
-        Self::new(d.azimuth_rad, d.zenith_rad - std::f64::consts::FRAC_PI_2, 0.0)
+        Self::new(
+            d.azimuth_rad,
+            d.zenith_rad - std::f64::consts::FRAC_PI_2,
+            0.0,
+        )
     }
 
     /// Rotation matrix R (row-major), TR 38.901 eq. 7.1-4.

@@ -101,7 +101,9 @@ impl CMatrix {
     }
 
     pub fn is_finite(&self) -> bool {
-        self.data.iter().all(|c| c.re.is_finite() && c.im.is_finite())
+        self.data
+            .iter()
+            .all(|c| c.re.is_finite() && c.im.is_finite())
     }
 }
 

@@ -26,17 +26,16 @@ pub struct UplinkChannel {
 
 impl UplinkChannel {
     /// Checks shape and finiteness.
-    pub fn new(
-        shape: [usize; 5],
-        data: Vec<C64>,
-    ) -> Result<Self, LinkError> {
+    pub fn new(shape: [usize; 5], data: Vec<C64>) -> Result<Self, LinkError> {
         let [uavs, subcarriers, symbols, rx, tx] = shape;
         let n = shape
             .iter()
             .try_fold(1usize, |a, &d| a.checked_mul(d))
             .ok_or_else(|| LinkError::Shape(format!("shape {shape:?} overflows")))?;
         if shape.contains(&0) {
-            return Err(LinkError::Shape(format!("shape {shape:?} has an empty axis")));
+            return Err(LinkError::Shape(format!(
+                "shape {shape:?} has an empty axis"
+            )));
         }
         if data.len() != n {
             return Err(LinkError::Shape(format!(
@@ -44,7 +43,10 @@ impl UplinkChannel {
                 data.len()
             )));
         }
-        if let Some(i) = data.iter().position(|c| !(c.re.is_finite() && c.im.is_finite())) {
+        if let Some(i) = data
+            .iter()
+            .position(|c| !(c.re.is_finite() && c.im.is_finite()))
+        {
             return Err(LinkError::NonFinite(format!("channel entry {i}")));
         }
         Ok(Self {
@@ -232,7 +234,9 @@ fn check_users(
             )));
         }
         if uavs[..i].contains(&u) {
-            return Err(LinkError::InvalidParameter(format!("UAV {u} selected twice")));
+            return Err(LinkError::InvalidParameter(format!(
+                "UAV {u} selected twice"
+            )));
         }
         if precoders[i].len() != channel.tx {
             return Err(LinkError::Shape(format!(

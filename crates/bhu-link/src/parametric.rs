@@ -79,7 +79,11 @@ impl ParametricChannel {
             if !v.is_finite() || (name != "k_factor_db" && v < 0.0) {
                 return Err(LinkError::InvalidParameter(format!(
                     "{name} must be finite{}, got {v}",
-                    if name == "k_factor_db" { "" } else { " and ≥ 0" }
+                    if name == "k_factor_db" {
+                        ""
+                    } else {
+                        " and ≥ 0"
+                    }
                 )));
             }
         }
@@ -93,7 +97,8 @@ impl ParametricChannel {
             let u: f64 = rng.gen_range(1e-12..1.0);
             let jitter = |d: Direction, rng: &mut R| {
                 Direction::new(
-                    (d.zenith_rad + angle_spread_rad * normal(rng)).clamp(0.0, std::f64::consts::PI),
+                    (d.zenith_rad + angle_spread_rad * normal(rng))
+                        .clamp(0.0, std::f64::consts::PI),
                     d.azimuth_rad + angle_spread_rad * normal(rng),
                 )
             };
@@ -143,7 +148,8 @@ impl ParametricChannel {
         let mut out = vec![C64::new(0.0, 0.0); k_len * s_len * rx * tx];
         let los_w = (self.k_factor / (self.k_factor + 1.0)).sqrt();
         let nlos_w = (1.0 / (self.k_factor + 1.0)).sqrt();
-        let paths = std::iter::once((los_w, &self.los)).chain(self.nlos.iter().map(|p| (nlos_w, p)));
+        let paths =
+            std::iter::once((los_w, &self.los)).chain(self.nlos.iter().map(|p| (nlos_w, p)));
         let two_pi = 2.0 * std::f64::consts::PI;
         for (weight, p) in paths {
             let a_r = bs_array.steering_vector(p.aoa);
@@ -162,7 +168,8 @@ impl ParametricChannel {
             for (k, f) in subcarrier_offsets_hz.iter().enumerate() {
                 for (s, ts) in symbol_times_s.iter().enumerate() {
                     let phase =
-                        C64::from_polar(weight, two_pi * (p.doppler_hz * ts - f * p.delay_s)) * p.gain;
+                        C64::from_polar(weight, two_pi * (p.doppler_hz * ts - f * p.delay_s))
+                            * p.gain;
                     let block = &mut out[(k * s_len + s) * rx * tx..(k * s_len + s + 1) * rx * tx];
                     for (o, v) in block.iter_mut().zip(&spatial) {
                         *o += v * phase;
@@ -239,6 +246,9 @@ mod tests {
         }
         let mean = total / trials as f64;
         // The NLoS part has std ≈ 1/(K+1) per draw; 4 standard errors of the mean.
-        assert!((mean - 1.0).abs() < 4.0 * 0.5 / (trials as f64).sqrt() + 0.01, "{mean}");
+        assert!(
+            (mean - 1.0).abs() < 4.0 * 0.5 / (trials as f64).sqrt() + 0.01,
+            "{mean}"
+        );
     }
 }

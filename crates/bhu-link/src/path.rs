@@ -64,8 +64,12 @@ pub struct LinkEnds<'a> {
 
 /// The spatial matrix of one ray, S_n[r][t] (row-major, rx × tx), without delay or drift terms.
 pub fn ray_spatial_matrix(ray: &Ray, ends: &LinkEnds) -> Vec<C64> {
-    let bs = ends.bs_array.port_responses(&ends.bs_orientation, ray.bs_dir);
-    let ue = ends.ue_array.port_responses(&ends.ue_orientation, ray.ue_dir);
+    let bs = ends
+        .bs_array
+        .port_responses(&ends.bs_orientation, ray.bs_dir);
+    let ue = ends
+        .ue_array
+        .port_responses(&ends.ue_orientation, ray.ue_dir);
     let m = &ray.polarization;
     let mut out = Vec::with_capacity(bs.len() * ue.len());
     for b in &bs {

@@ -30,7 +30,10 @@ pub enum Objective {
     SumRate,
     MinRate,
     /// Minimise max_u bits_u / (R_u · bandwidth_hz); `bits` has one entry per selected UAV.
-    MinMaxLatency { bits: Vec<f64>, bandwidth_hz: f64 },
+    MinMaxLatency {
+        bits: Vec<f64>,
+        bandwidth_hz: f64,
+    },
 }
 
 impl Objective {
@@ -120,7 +123,11 @@ impl Tables {
         let (ch, cb) = (p.channel, p.codebook);
         let (n, nc, e_true, rx) = (p.uavs.len(), cb.len(), ch.resource_elements(), ch.rx);
         let e_len = e_true.div_ceil(LANES) * LANES;
-        let scale: Vec<f64> = p.powers.iter().map(|&pw| (pw / p.noise_var).sqrt()).collect();
+        let scale: Vec<f64> = p
+            .powers
+            .iter()
+            .map(|&pw| (pw / p.noise_var).sqrt())
+            .collect();
         // cols[j][c][e][r] split into re / im.
         let col_len = e_len * rx;
         let mut cols_re = vec![0.0; n * nc * col_len];
@@ -293,7 +300,11 @@ impl State {
         // Row j of L:  l_ji = (conj(A_ij) − Σ_{t<i} l_jt q_it) / d_i,  q_ji = d_i conj(l_ji).
         for i in 0..j {
             let (a_re, a_im) = t.pair(i, j, self.choice[i], c);
-            for ((v, w), (ar, ai)) in v_re.iter_mut().zip(v_im.iter_mut()).zip(a_re.iter().zip(a_im)) {
+            for ((v, w), (ar, ai)) in v_re
+                .iter_mut()
+                .zip(v_im.iter_mut())
+                .zip(a_re.iter().zip(a_im))
+            {
                 *v = *ar;
                 *w = -*ai;
             }
@@ -331,7 +342,9 @@ impl State {
         for tt in 0..j {
             let (lr, li) = (&l_row_re[seg(tt)], &l_row_im[seg(tt)]);
             let (qr, qi) = (&q_row_re[seg(tt)], &q_row_im[seg(tt)]);
-            for (d, ((lr, li), (qr, qi))) in d_j.iter_mut().zip(lr.iter().zip(li).zip(qr.iter().zip(qi))) {
+            for (d, ((lr, li), (qr, qi))) in
+                d_j.iter_mut().zip(lr.iter().zip(li).zip(qr.iter().zip(qi)))
+            {
                 *d -= lr * qr - li * qi;
             }
         }
@@ -416,7 +429,10 @@ impl State {
                 let (mut v_re, a_im) = (lanes(pairs[i].0, e0), lanes(pairs[i].1, e0));
                 let mut v_im = a_im.map(|x| -x);
                 for tt in 0..i {
-                    let (q_re, q_im) = (lanes(&self.q_re, at(i, tt, e0)), lanes(&self.q_im, at(i, tt, e0)));
+                    let (q_re, q_im) = (
+                        lanes(&self.q_re, at(i, tt, e0)),
+                        lanes(&self.q_im, at(i, tt, e0)),
+                    );
                     for x in 0..LANES {
                         v_re[x] -= l_re[tt][x] * q_re[x] - l_im[tt][x] * q_im[x];
                         v_im[x] -= l_re[tt][x] * q_im[x] + l_im[tt][x] * q_re[x];
@@ -439,7 +455,10 @@ impl State {
             for i in 0..j {
                 let (mut m_re, mut m_im) = (l_re[i].map(|v| -v), l_im[i].map(|v| -v));
                 for tt in i + 1..j {
-                    let (p_re, p_im) = (lanes(&self.m_re, at(tt, i, e0)), lanes(&self.m_im, at(tt, i, e0)));
+                    let (p_re, p_im) = (
+                        lanes(&self.m_re, at(tt, i, e0)),
+                        lanes(&self.m_im, at(tt, i, e0)),
+                    );
                     for x in 0..LANES {
                         m_re[x] -= l_re[tt][x] * p_re[x] - l_im[tt][x] * p_im[x];
                         m_im[x] -= l_re[tt][x] * p_im[x] + l_im[tt][x] * p_re[x];
@@ -526,7 +545,9 @@ impl Best {
 fn validate(p: &SearchProblem, objective: &Objective) -> Result<(), LinkError> {
     let ch = p.channel;
     if p.uavs.is_empty() {
-        return Err(LinkError::InvalidParameter("select at least one UAV".into()));
+        return Err(LinkError::InvalidParameter(
+            "select at least one UAV".into(),
+        ));
     }
     if p.codebook.is_empty() {
         return Err(LinkError::InvalidParameter("empty codebook".into()));
@@ -560,7 +581,9 @@ fn validate(p: &SearchProblem, objective: &Objective) -> Result<(), LinkError> {
             )));
         }
         if p.uavs[..i].contains(&u) {
-            return Err(LinkError::InvalidParameter(format!("UAV {u} selected twice")));
+            return Err(LinkError::InvalidParameter(format!(
+                "UAV {u} selected twice"
+            )));
         }
         if !(p.powers[i].is_finite() && p.powers[i] > 0.0) {
             return Err(LinkError::InvalidParameter(format!(
@@ -642,7 +665,13 @@ pub fn exhaustive_search(
 }
 
 /// Runs one task with AVX2 + FMA code when the CPU has it (same algorithm, wider SIMD).
-fn run_task_dispatch(t: &Tables, objective: &Objective, n: usize, split: usize, task: usize) -> Best {
+fn run_task_dispatch(
+    t: &Tables,
+    objective: &Objective,
+    n: usize,
+    split: usize,
+    task: usize,
+) -> Best {
     #[cfg(target_arch = "x86_64")]
     {
         if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
@@ -655,7 +684,13 @@ fn run_task_dispatch(t: &Tables, objective: &Objective, n: usize, split: usize, 
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn run_task_avx2(t: &Tables, objective: &Objective, n: usize, split: usize, task: usize) -> Best {
+unsafe fn run_task_avx2(
+    t: &Tables,
+    objective: &Objective,
+    n: usize,
+    split: usize,
+    task: usize,
+) -> Best {
     run_task(t, objective, n, split, task)
 }
 

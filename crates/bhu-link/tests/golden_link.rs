@@ -85,7 +85,12 @@ fn codebooks_match_reference() {
             assert_eq!(a.i12 as u64, b["i12"].as_u64().unwrap());
             assert_eq!(a.i2 as u64, b["i2"].as_u64().unwrap());
             for (x, y) in a.w.iter().zip(b["w"].as_array().unwrap()) {
-                assert!((x - c(y)).norm() < 1e-12, "{} codeword {}", cb["name"], b["index"]);
+                assert!(
+                    (x - c(y)).norm() < 1e-12,
+                    "{} codeword {}",
+                    cb["name"],
+                    b["index"]
+                );
             }
         }
     }
@@ -117,7 +122,11 @@ fn mmse_sinr_and_sic_match_reference() {
 
 fn channel_of(case: &Value, with_symbols: bool) -> UplinkChannel {
     let g = |k: &str| case[k].as_u64().unwrap() as usize;
-    let u = if with_symbols { g("uavs_total") } else { g("uavs") };
+    let u = if with_symbols {
+        g("uavs_total")
+    } else {
+        g("uavs")
+    };
     let s = if with_symbols { g("symbols") } else { 1 };
     let mut data = Vec::new();
     flatten(&case["H"], &mut data);
@@ -132,23 +141,37 @@ fn bounds_match_reference() {
         let cb = codebook_of(&case["codebook"]);
         let choice = us(&case["choice"]);
         let uavs: Vec<usize> = (0..ch.uavs).collect();
-        let w: Vec<&[C64]> = choice.iter().map(|&k| cb.codewords[k].w.as_slice()).collect();
+        let w: Vec<&[C64]> = choice
+            .iter()
+            .map(|&k| cb.codewords[k].w.as_slice())
+            .collect();
         let powers = fs(&case["powers"]);
         let sigma2 = f(&case["sigma2"]);
         let b = bounds::bounds(&ch, &uavs, &w, &powers, sigma2).unwrap();
         close(b.sum_rate_mmse, f(&case["sum_rate_mmse"]), "bounds mmse");
         close(b.sum_rate_sic, f(&case["sic"]), "bounds sic");
-        for (a, r) in b.interference_free.iter().zip(fs(&case["interference_free"])) {
+        for (a, r) in b
+            .interference_free
+            .iter()
+            .zip(fs(&case["interference_free"]))
+        {
             close(*a, r, "interference-free");
         }
         for (a, r) in b.eigen.iter().zip(fs(&case["eigen"])) {
             close(*a, r, "eigen");
         }
         // The reference's per-UAV best codeword alone = our single-UAV search.
-        for (u, want) in us(&case["interference_free_best_index"]).into_iter().enumerate() {
+        for (u, want) in us(&case["interference_free_best_index"])
+            .into_iter()
+            .enumerate()
+        {
             let r = best_single(&ch, &cb, u, powers[u], sigma2).unwrap();
             assert_eq!(r.codewords, vec![want]);
-            close(r.rates[0], fs(&case["interference_free_best"])[u], "best single rate");
+            close(
+                r.rates[0],
+                fs(&case["interference_free_best"])[u],
+                "best single rate",
+            );
         }
     }
 }
@@ -190,7 +213,11 @@ fn exhaustive_search_matches_reference() {
         for single in case["best_single"].as_array().unwrap() {
             let u = single["uav"].as_u64().unwrap() as usize;
             let s = best_single(&ch, &cb, u, powers_all[u], problem.noise_var).unwrap();
-            assert_eq!(s.codewords[0] as u64, single["index"].as_u64().unwrap(), "{name} single {u}");
+            assert_eq!(
+                s.codewords[0] as u64,
+                single["index"].as_u64().unwrap(),
+                "{name} single {u}"
+            );
             close(s.rates[0], f(&single["rate"]), "single rate");
         }
     }

@@ -117,12 +117,24 @@ fn general_path_above_eight_uavs_matches_fused_kernel_results() {
     let ch = random_channel(5, 9, 2, 16, 2);
     let cb = Codebook::for_ports(2).unwrap();
     let uavs: Vec<usize> = (0..9).collect();
-    let p = SearchProblem { channel: &ch, codebook: &cb, uavs: uavs.clone(), powers: vec![1.0; 9], noise_var: 0.2 };
+    let p = SearchProblem {
+        channel: &ch,
+        codebook: &cb,
+        uavs: uavs.clone(),
+        powers: vec![1.0; 9],
+        noise_var: 0.2,
+    };
     let best = exhaustive_search(&p, &Objective::SumRate, u64::MAX).unwrap();
     assert_eq!(best.combinations, 4u64.pow(9));
     let eval = |combo: &[usize]| -> f64 {
-        let w: Vec<&[C64]> = combo.iter().map(|&k| cb.codewords[k].w.as_slice()).collect();
-        mean_rates(&ch, &uavs, &w, &[1.0; 9], 0.2).unwrap().iter().sum()
+        let w: Vec<&[C64]> = combo
+            .iter()
+            .map(|&k| cb.codewords[k].w.as_slice())
+            .collect();
+        mean_rates(&ch, &uavs, &w, &[1.0; 9], 0.2)
+            .unwrap()
+            .iter()
+            .sum()
     };
     let opt = eval(&best.codewords);
     assert!((opt - best.objective).abs() < 1e-9 * opt);
@@ -139,15 +151,63 @@ fn general_path_above_eight_uavs_matches_fused_kernel_results() {
 fn bad_inputs_are_errors() {
     let ch = random_channel(1, 2, 2, 8, 4);
     let cb = Codebook::for_ports(4).unwrap();
-    let base = SearchProblem { channel: &ch, codebook: &cb, uavs: vec![0, 1], powers: vec![1.0; 2], noise_var: 1.0 };
+    let base = SearchProblem {
+        channel: &ch,
+        codebook: &cb,
+        uavs: vec![0, 1],
+        powers: vec![1.0; 2],
+        noise_var: 1.0,
+    };
     let bad = |p: SearchProblem, o: Objective| exhaustive_search(&p, &o, u64::MAX).is_err();
-    assert!(bad(SearchProblem { uavs: vec![0, 2], ..base.clone() }, Objective::SumRate));
-    assert!(bad(SearchProblem { uavs: vec![1, 1], ..base.clone() }, Objective::SumRate));
-    assert!(bad(SearchProblem { noise_var: -1.0, ..base.clone() }, Objective::SumRate));
-    assert!(bad(SearchProblem { noise_var: f64::NAN, ..base.clone() }, Objective::SumRate));
-    assert!(bad(base.clone(), Objective::MinMaxLatency { bits: vec![1.0], bandwidth_hz: 1e6 }));
-    assert!(bad(base.clone(), Objective::MinMaxLatency { bits: vec![1.0, -1.0], bandwidth_hz: 1e6 }));
+    assert!(bad(
+        SearchProblem {
+            uavs: vec![0, 2],
+            ..base.clone()
+        },
+        Objective::SumRate
+    ));
+    assert!(bad(
+        SearchProblem {
+            uavs: vec![1, 1],
+            ..base.clone()
+        },
+        Objective::SumRate
+    ));
+    assert!(bad(
+        SearchProblem {
+            noise_var: -1.0,
+            ..base.clone()
+        },
+        Objective::SumRate
+    ));
+    assert!(bad(
+        SearchProblem {
+            noise_var: f64::NAN,
+            ..base.clone()
+        },
+        Objective::SumRate
+    ));
+    assert!(bad(
+        base.clone(),
+        Objective::MinMaxLatency {
+            bits: vec![1.0],
+            bandwidth_hz: 1e6
+        }
+    ));
+    assert!(bad(
+        base.clone(),
+        Objective::MinMaxLatency {
+            bits: vec![1.0, -1.0],
+            bandwidth_hz: 1e6
+        }
+    ));
     let cb8 = Codebook::for_ports(8).unwrap();
-    assert!(bad(SearchProblem { codebook: &cb8, ..base.clone() }, Objective::SumRate));
+    assert!(bad(
+        SearchProblem {
+            codebook: &cb8,
+            ..base.clone()
+        },
+        Objective::SumRate
+    ));
     assert!(exhaustive_search(&base, &Objective::SumRate, 100).is_err());
 }

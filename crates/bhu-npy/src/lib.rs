@@ -169,7 +169,9 @@ pub fn read_npy(bytes: &[u8]) -> Result<NpyArray, NpyError> {
     let count = element_count(&shape).ok_or_else(|| fmt("shape overflows"))?;
     let body = &bytes[end..];
     let (endian, kind) = match descr.as_bytes() {
-        [e @ (b'<' | b'>' | b'|' | b'='), rest @ ..] => (*e, std::str::from_utf8(rest).unwrap_or("")),
+        [e @ (b'<' | b'>' | b'|' | b'='), rest @ ..] => {
+            (*e, std::str::from_utf8(rest).unwrap_or(""))
+        }
         _ => (b'<', descr),
     };
     let big = endian == b'>';
@@ -314,10 +316,18 @@ pub fn to_npy_bytes(array: &NpyArray) -> Vec<u8> {
     match &array.data {
         NpyData::Bool(v) => out.extend(v.iter().map(|&b| b as u8)),
         NpyData::U8(v) => out.extend_from_slice(v),
-        NpyData::I32(v) => v.iter().for_each(|x| out.extend_from_slice(&x.to_le_bytes())),
-        NpyData::I64(v) => v.iter().for_each(|x| out.extend_from_slice(&x.to_le_bytes())),
-        NpyData::F32(v) => v.iter().for_each(|x| out.extend_from_slice(&x.to_le_bytes())),
-        NpyData::F64(v) => v.iter().for_each(|x| out.extend_from_slice(&x.to_le_bytes())),
+        NpyData::I32(v) => v
+            .iter()
+            .for_each(|x| out.extend_from_slice(&x.to_le_bytes())),
+        NpyData::I64(v) => v
+            .iter()
+            .for_each(|x| out.extend_from_slice(&x.to_le_bytes())),
+        NpyData::F32(v) => v
+            .iter()
+            .for_each(|x| out.extend_from_slice(&x.to_le_bytes())),
+        NpyData::F64(v) => v
+            .iter()
+            .for_each(|x| out.extend_from_slice(&x.to_le_bytes())),
         NpyData::C64(v) => v.iter().for_each(|c| {
             out.extend_from_slice(&c.re.to_le_bytes());
             out.extend_from_slice(&c.im.to_le_bytes());
@@ -421,10 +431,12 @@ mod tests {
             proptest::collection::vec(any::<i64>(), 0..40).prop_map(NpyData::I64),
             proptest::collection::vec(-1e6f32..1e6, 0..40).prop_map(NpyData::F32),
             proptest::collection::vec(-1e300f64..1e300, 0..40).prop_map(NpyData::F64),
-            proptest::collection::vec((-1e6f32..1e6, -1e6f32..1e6), 0..40)
-                .prop_map(|v| NpyData::C64(v.into_iter().map(|(a, b)| Complex::new(a, b)).collect())),
-            proptest::collection::vec((-1e9f64..1e9, -1e9f64..1e9), 0..40)
-                .prop_map(|v| NpyData::C128(v.into_iter().map(|(a, b)| Complex::new(a, b)).collect())),
+            proptest::collection::vec((-1e6f32..1e6, -1e6f32..1e6), 0..40).prop_map(|v| {
+                NpyData::C64(v.into_iter().map(|(a, b)| Complex::new(a, b)).collect())
+            }),
+            proptest::collection::vec((-1e9f64..1e9, -1e9f64..1e9), 0..40).prop_map(|v| {
+                NpyData::C128(v.into_iter().map(|(a, b)| Complex::new(a, b)).collect())
+            }),
         ]
     }
 

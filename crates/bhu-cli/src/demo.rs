@@ -1,0 +1,89 @@
+//! `bhu demo`: the end-to-end demonstration on built-in defaults. Each issue adds its stage here;
+//! today it is the link layer.
+
+use crate::link::{simulate, ObjectiveName, SimulateArgs, DEFAULT_BITS_PER_UAV};
+use anyhow::Result;
+use clap::Args;
+use std::path::PathBuf;
+
+#[derive(Args, Debug)]
+pub struct DemoArgs {
+    /// Output directory.
+    #[arg(long, default_value = "bhu-demo")]
+    out: PathBuf,
+    /// Frames to simulate (2 Hz).
+    #[arg(long, default_value_t = 4)]
+    frames: usize,
+    /// Run seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+}
+
+pub fn run(a: &DemoArgs) -> Result<()> {
+    println!("bhu demo — link layer: 4 UAVs at 50 m, one 25 m BS 200 m away, TR 38.901 UMa-AV with TR 36.777 aerial extensions,");
+    println!("3.5 GHz, 72 × 15 kHz subcarriers × 14 symbols, UAV 2×1 dual-pol (4 ports), BS 2×2 dual-pol (8 elements),");
+    println!(
+        "Type-I codebook (32 codewords), joint exhaustive precoder search (32^4 = 1,048,576 combinations per frame), MMSE receiver.\n"
+    );
+    let link_dir = a.out.join("link");
+    let s = simulate(&SimulateArgs {
+        config: None,
+        frames: a.frames,
+        seed: a.seed,
+        out: link_dir.clone(),
+        objective: ObjectiveName::SumRate,
+        bits: DEFAULT_BITS_PER_UAV,
+        search_symbols: 1,
+    })?;
+    println!(
+        "noise σ² = {:.3e} W per subcarrier, bandwidth {:.2} MHz, image payload {:.0} kbit per UAV (480×224 RGB, 8 bit, κ = 0.25)",
+        s.noise_var,
+        s.bandwidth_hz / 1e6,
+        s.bits / 1e3
+    );
+    for (f, (fr, policies, b)) in s.frames.iter().enumerate() {
+        let joint = &policies[0];
+        println!("\nframe {f}");
+        println!(
+            "  {:>3} {:>4} {:>8} {:>12} {:>8} {:>10} {:>10} {:>11}",
+            "UAV", "LoS", "PL dB", "(i11,i12,i2)", "SINR dB", "bit/s/Hz", "Mbit/s", "latency ms"
+        );
+        for u in 0..joint.rates.len() {
+            let c = &s.codebook.codewords[joint.codewords[u]];
+            println!(
+                "  {:>3} {:>4} {:>8.1} {:>12} {:>8.2} {:>10.3} {:>10.3} {:>11.2}",
+                u,
+                if fr.large_scale[u].los { "yes" } else { "no" },
+                fr.large_scale[u].pathloss_db + fr.large_scale[u].shadow_fading_db,
+                format!("({},{},{})", c.i11, c.i12, c.i2),
+                joint.sinr_db[u],
+                joint.rates[u],
+                joint.rates[u] * s.bandwidth_hz / 1e6,
+                joint.latencies_s[u] * 1e3
+            );
+        }
+        let line = |p: &crate::link::PolicyFrame| {
+            format!(
+                "{:<13} total {:>7.3}  min {:>6.3} bit/s/Hz  max latency {:>8.2} ms",
+                p.policy,
+                p.rates.iter().sum::<f64>(),
+                p.rates.iter().cloned().fold(f64::INFINITY, f64::min),
+                p.latencies_s.iter().cloned().fold(0.0, f64::max) * 1e3
+            )
+        };
+        for p in policies {
+            println!("  {}", line(p));
+        }
+        println!(
+            "  bounds: MMSE-SIC {:.3}, interference-free {:.3}, eigen beamforming {:.3} bit/s/Hz",
+            b.sum_rate_sic, b.interference_free_sum, b.eigen_sum
+        );
+    }
+    println!(
+        "\n{} frames in {:.1} s. Wrote {}/{{per_uav.csv, per_frame.csv, summary.json, rate_cdf.png}}",
+        s.frames.len(),
+        s.elapsed_s,
+        link_dir.display()
+    );
+    Ok(())
+}
