@@ -384,42 +384,42 @@ impl ChannelSimulator {
         let offsets = subcarrier_offsets_hz(c.subcarriers, c.subcarrier_spacing_hz);
         let times = symbol_times_s(c.symbols, c.subcarrier_spacing_hz);
         let amp = c.power_per_re_w().sqrt();
-        let per_uav: Vec<Result<(Vec<C64>, LargeScale, Vec3), LinkError>> =
-            (0..c.uav_positions_m.len())
-                .into_par_iter()
-                .map(|u| {
-                    let path = self.drift_path(drop, u, within + 1);
-                    let (x0, x1) = (path[within], path[within + 1]);
-                    // Velocity of the drift between this frame and the next gives the within-frame motion.
-                    let v: Vec3 = std::array::from_fn(|i| (x1[i] - x0[i]) / c.frame_interval_s);
-                    let displacement: Vec<Vec3> = times
-                        .iter()
-                        .map(|t| std::array::from_fn(|i| x0[i] + v[i] * t))
-                        .collect();
-                    let position = std::array::from_fn(|i| c.uav_positions_m[u][i] + x0[i]);
-                    let (mut h, ls) = match &c.model {
-                        ChannelModel::Parametric { .. } => {
-                            self.parametric_link(drop, u, &offsets, &times, x0)?
-                        }
-                        _ => {
-                            let (rays, ls) = self.link_rays(drop, u)?;
-                            let ends = LinkEnds {
-                                bs_array: &c.bs_array,
-                                bs_orientation: c.bs_orientation(),
-                                ue_array: &c.uav_array,
-                                ue_orientation: c.uav_orientation(u),
-                                carrier_hz: c.carrier_hz,
-                            };
-                            (
-                                frequency_response(&rays, &ends, &offsets, &times, &displacement),
-                                ls,
-                            )
-                        }
-                    };
-                    h.iter_mut().for_each(|x| *x *= amp);
-                    Ok((h, ls, position))
-                })
-                .collect();
+        type UavFrame = Result<(Vec<C64>, LargeScale, Vec3), LinkError>;
+        let per_uav: Vec<UavFrame> = (0..c.uav_positions_m.len())
+            .into_par_iter()
+            .map(|u| {
+                let path = self.drift_path(drop, u, within + 1);
+                let (x0, x1) = (path[within], path[within + 1]);
+                // Velocity of the drift between this frame and the next gives the within-frame motion.
+                let v: Vec3 = std::array::from_fn(|i| (x1[i] - x0[i]) / c.frame_interval_s);
+                let displacement: Vec<Vec3> = times
+                    .iter()
+                    .map(|t| std::array::from_fn(|i| x0[i] + v[i] * t))
+                    .collect();
+                let position = std::array::from_fn(|i| c.uav_positions_m[u][i] + x0[i]);
+                let (mut h, ls) = match &c.model {
+                    ChannelModel::Parametric { .. } => {
+                        self.parametric_link(drop, u, &offsets, &times, x0)?
+                    }
+                    _ => {
+                        let (rays, ls) = self.link_rays(drop, u)?;
+                        let ends = LinkEnds {
+                            bs_array: &c.bs_array,
+                            bs_orientation: c.bs_orientation(),
+                            ue_array: &c.uav_array,
+                            ue_orientation: c.uav_orientation(u),
+                            carrier_hz: c.carrier_hz,
+                        };
+                        (
+                            frequency_response(&rays, &ends, &offsets, &times, &displacement),
+                            ls,
+                        )
+                    }
+                };
+                h.iter_mut().for_each(|x| *x *= amp);
+                Ok((h, ls, position))
+            })
+            .collect();
         let mut data = Vec::new();
         let mut large_scale = Vec::new();
         let mut positions_m = Vec::new();
@@ -539,8 +539,10 @@ mod tests {
 
     #[test]
     fn invalid_configs_are_rejected() {
-        let mut c = LinkConfig::default();
-        c.carrier_hz = -1.0;
+        let c = LinkConfig {
+            carrier_hz: -1.0,
+            ..LinkConfig::default()
+        };
         assert!(c.validate().is_err());
         let mut c = LinkConfig::default();
         c.uav_positions_m.clear();
@@ -548,5 +550,63 @@ mod tests {
         let mut c = LinkConfig::default();
         c.drift.horizontal_std_m = f64::NAN;
         assert!(c.validate().is_err());
+    }
+
+    fn correlation(a: &[C64], b: &[C64]) -> f64 {
+        let ab: C64 = a.iter().zip(b).map(|(x, y)| x.conj() * y).sum();
+        let na: f64 = a.iter().map(|x| x.norm_sqr()).sum();
+        let nb: f64 = b.iter().map(|x| x.norm_sqr()).sum();
+        ab.norm() / (na * nb).sqrt()
+    }
+
+    #[test]
+    fn frames_are_reproducible_and_correlated_within_a_drop() {
+        let cfg = LinkConfig {
+            subcarriers: 12,
+            symbols: 2,
+            frames_per_drop: 3,
+            ..LinkConfig::default()
+        };
+        let sim = ChannelSimulator::new(cfg, 7).unwrap();
+        let f0 = sim.frame(0).unwrap().channel;
+        assert_eq!(f0.data, sim.frame(0).unwrap().channel.data);
+        let f1 = sim.frame(1).unwrap().channel;
+        let f3 = sim.frame(3).unwrap().channel;
+        // Mean over UAVs of the correlation of each UAV's channel between two frames.
+        let per_uav = |a: &UplinkChannel, b: &UplinkChannel| {
+            let n = a.data.len() / a.uavs;
+            (0..a.uavs)
+                .map(|u| correlation(&a.data[u * n..(u + 1) * n], &b.data[u * n..(u + 1) * n]))
+                .sum::<f64>()
+                / a.uavs as f64
+        };
+        // 0.5 s of drift moves a UAV by ≈ 0.24 m per axis (≈ 3 wavelengths at 3.5 GHz): the
+        // scattered part decorrelates, the LoS part and the large-scale state persist. A new drop
+        // is an independent draw.
+        let next = per_uav(&f0, &f1);
+        assert!(next > 0.5 && next < 1.0 - 1e-9, "{next}");
+        assert!(per_uav(&f0, &f3) < next);
+        // The large-scale state is shared within a drop.
+        assert_eq!(sim.frame(0).unwrap().large_scale, sim.frame(2).unwrap().large_scale);
+    }
+
+    #[test]
+    fn parametric_model_runs_and_has_the_los_pathloss() {
+        let cfg = LinkConfig {
+            subcarriers: 4,
+            symbols: 1,
+            model: ChannelModel::Parametric {
+                k_factor_db: 9.0,
+                paths: 4,
+                delay_spread_s: 1e-7,
+                angle_spread_deg: 5.0,
+            },
+            ..LinkConfig::default()
+        };
+        let sim = ChannelSimulator::new(cfg.clone(), 1).unwrap();
+        let fr = sim.frame(0).unwrap();
+        assert!(fr.large_scale.iter().all(|l| l.los && l.pathloss_db > 60.0));
+        assert_eq!(fr.channel.rx, 8);
+        assert_eq!(fr.channel.tx, 4);
     }
 }
