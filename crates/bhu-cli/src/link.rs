@@ -82,10 +82,10 @@ fn codebook(a: &CodebookArgs) -> Result<()> {
     if a.n1.is_some() || a.n2.is_some() {
         let (n1, n2) = (a.n1.unwrap_or(cfg.n1), a.n2.unwrap_or(cfg.n2));
         cfg = CodebookConfig::standard(n1, n2);
-        if 2 * n1 * n2 != a.ports {
+        if n1.checked_mul(n2).and_then(|x| x.checked_mul(2)) != Some(a.ports) {
             bail!(
                 "--n1 {n1} --n2 {n2} gives {} ports, not --ports {}",
-                2 * n1 * n2,
+                2u128 * n1 as u128 * n2 as u128,
                 a.ports
             );
         }
@@ -143,7 +143,7 @@ pub struct SinrArgs {
     #[arg(long)]
     heff: PathBuf,
     /// Noise variance σ² (same units as |H_eff|²), > 0.
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     noise_var: f64,
     /// Print JSON {"sinr","sinr_db","rate_bps_hz","sum_rate_mmse","sum_rate_sic"}.
     #[arg(long)]
@@ -279,6 +279,12 @@ fn channel(a: &ChannelArgs) -> Result<()> {
     if a.frames == 0 {
         bail!("--frames must be ≥ 1");
     }
+    if sidecar_path(&a.out) == a.out {
+        bail!(
+            "--out {} would be overwritten by the JSON sidecar; use a .npy path",
+            a.out.display()
+        );
+    }
     let per_frame = cfg.uav_positions_m.len()
         * cfg.subcarriers
         * cfg.symbols
@@ -331,8 +337,12 @@ fn channel(a: &ChannelArgs) -> Result<()> {
     if let Some(dir) = a.out.parent().filter(|d| !d.as_os_str().is_empty()) {
         ensure_dir(dir)?;
     }
-    write_atomic(&a.out, &bhu_npy::to_npy_bytes(&array))?;
+    // Sidecar first, then the array; if the array cannot be written, the sidecar goes too.
     write_json(&sidecar_path(&a.out), &meta)?;
+    if let Err(e) = write_atomic(&a.out, &bhu_npy::to_npy_bytes(&array)) {
+        let _ = std::fs::remove_file(sidecar_path(&a.out));
+        return Err(e);
+    }
     eprintln!(
         "wrote {} ({} frames, σ² = {:.3e} W) and {}",
         a.out.display(),
@@ -371,7 +381,7 @@ pub struct SearchArgs {
     #[arg(long)]
     channel: PathBuf,
     /// Noise variance σ² in the file's units; default: the `noise_var` of the JSON beside the file.
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     noise_var: Option<f64>,
     /// What to optimise.
     #[arg(long, value_enum)]
@@ -674,7 +684,6 @@ pub fn simulate(a: &SimulateArgs) -> Result<SimulationSummary> {
     if a.search_symbols == 0 {
         bail!("--search-symbols must be ≥ 1");
     }
-    ensure_dir(&a.out)?;
     let sim = ChannelSimulator::new(cfg.clone(), a.seed)?;
     let cb = Codebook::for_ports(cfg.uav_array.ports())
         .context("the UAV array's port count has no Type-I codebook")?;
@@ -768,6 +777,7 @@ fn write_simulation(
     cfg: &LinkConfig,
     a: &SimulateArgs,
 ) -> Result<()> {
+    ensure_dir(dir)?;
     let mut per_uav = String::from(
         "frame,drop,uav,los,pathloss_db,shadow_fading_db,policy,index,i11,i12,i2,sinr_db_mean,rate_bps_hz,throughput_bps,latency_s\n",
     );

@@ -14,7 +14,7 @@ use std::process::ExitCode;
 /// Units: frequencies in Hz, powers in dBm (configs) or W (channel files), noise variance σ² in the
 /// channel file's units, rates in bit/s/Hz, throughput in bit/s, latency in s, data sizes in bits.
 #[derive(Parser, Debug)]
-#[command(name = "bhu", version, about, long_about = None, propagate_version = true)]
+#[command(name = "bhu", version, propagate_version = true)]
 struct Cli {
     #[command(subcommand)]
     command: Command,

@@ -113,7 +113,12 @@ impl UpaConfig {
     }
 
     pub fn validate(&self) -> Result<(), crate::LinkError> {
-        if self.n_horizontal == 0 || self.n_vertical == 0 || self.ports() > 64 {
+        if self.n_horizontal == 0
+            || self.n_vertical == 0
+            || self.n_horizontal > 64
+            || self.n_vertical > 64
+            || self.ports() > 64
+        {
             return Err(crate::LinkError::InvalidParameter(format!(
                 "array {}x{} must have 1..=64 ports",
                 self.n_horizontal, self.n_vertical

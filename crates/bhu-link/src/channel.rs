@@ -587,7 +587,10 @@ mod tests {
         assert!(next > 0.5 && next < 1.0 - 1e-9, "{next}");
         assert!(per_uav(&f0, &f3) < next);
         // The large-scale state is shared within a drop.
-        assert_eq!(sim.frame(0).unwrap().large_scale, sim.frame(2).unwrap().large_scale);
+        assert_eq!(
+            sim.frame(0).unwrap().large_scale,
+            sim.frame(2).unwrap().large_scale
+        );
     }
 
     #[test]

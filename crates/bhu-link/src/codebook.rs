@@ -92,7 +92,13 @@ impl CodebookConfig {
         if self.n1 == 0 || self.n2 == 0 || self.o1 == 0 || self.o2 == 0 {
             return bad(format!("codebook dimensions must be ≥ 1, got {self:?}"));
         }
-        if self.ports() > 64 || self.n1 * self.o1 > 1024 || self.n2 * self.o2 > 1024 {
+        if [self.n1, self.n2].iter().any(|&n| n > 32)
+            || [self.o1, self.o2].iter().any(|&o| o > 1024)
+            || self.ports() > 64
+            || self.n1 * self.o1 > 1024
+            || self.n2 * self.o2 > 1024
+            || self.n1 * self.o1 * self.n2 * self.o2 > 16384
+        {
             return bad(format!("codebook {self:?} is too large"));
         }
         if allow_nonstandard || self.is_two_port() && self.o1 == 1 && self.o2 == 1 {
