@@ -16,12 +16,10 @@ use std::time::Duration;
 
 use bhu_link::channel::{ChannelSimulator, LinkConfig};
 use bhu_link::codebook::Codebook;
-use bhu_link::geometry::Orientation;
 use bhu_link::linalg::CMatrix;
 use bhu_link::mimo::{mmse_sinr, UplinkChannel};
-use bhu_link::path::{frequency_response, subcarrier_offsets_hz, symbol_times_s, LinkEnds};
+use bhu_link::path::{frequency_response, subcarrier_offsets_hz, symbol_times_s};
 use bhu_link::search::{exhaustive_search, Objective, SearchProblem};
-use bhu_link::tr38901::{generate_link, ClusterOptions, LinkGeometry, Scenario};
 use bhu_link::C64;
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use rand::SeedableRng;
@@ -91,27 +89,9 @@ fn bench_channel_frame(c: &mut Criterion) {
     let config = LinkConfig::default();
     let sim = ChannelSimulator::new(config.clone(), SEED).expect("default config is valid");
 
-    // One UAV's rays with the geometry `ChannelSimulator` uses for UAV 0 (its stream, drop 0).
-    let geometry = LinkGeometry {
-        bs_position_m: [-200.0, 0.0, 25.0],
-        ue_position_m: [-25.0, -25.0, 50.0],
-        carrier_hz: 3.5e9,
-    };
-    let mut rng = bhu_link::rng::stream(SEED, "link", &[0, 0]);
-    let link = generate_link(
-        Scenario::UmaAv,
-        &geometry,
-        &ClusterOptions::default(),
-        &mut rng,
-    )
-    .expect("default geometry is valid");
-    let ends = LinkEnds {
-        bs_array: &config.bs_array,
-        bs_orientation: Orientation::facing(geometry.bs_position_m, [0.0, 0.0, 50.0]),
-        ue_array: &config.uav_array,
-        ue_orientation: Orientation::facing(geometry.ue_position_m, geometry.bs_position_m),
-        carrier_hz: geometry.carrier_hz,
-    };
+    // UAV 0's rays in drop 0, exactly as the simulator draws them.
+    let (rays, _) = sim.link_rays(0, 0).expect("default geometry is valid");
+    let ends = sim.link_ends(0);
     let offsets = subcarrier_offsets_hz(config.subcarriers, config.subcarrier_spacing_hz);
     let times = symbol_times_s(config.symbols, config.subcarrier_spacing_hz);
     // A hovering drift of 0.3 m/s along a fixed direction within the frame.
@@ -129,18 +109,8 @@ fn bench_channel_frame(c: &mut Criterion) {
         b.iter(|| sim.frame(black_box(0)).unwrap())
     });
     g.bench_function(
-        format!("frequency_response_{}rays_72x14_8x4", link.rays.len()),
-        |b| {
-            b.iter(|| {
-                frequency_response(
-                    black_box(&link.rays),
-                    &ends,
-                    &offsets,
-                    &times,
-                    &displacement,
-                )
-            })
-        },
+        format!("frequency_response_{}rays_72x14_8x4", rays.len()),
+        |b| b.iter(|| frequency_response(black_box(&rays), &ends, &offsets, &times, &displacement)),
     );
     g.finish();
 }

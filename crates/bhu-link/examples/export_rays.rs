@@ -17,12 +17,10 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use bhu_link::channel::LinkConfig;
-use bhu_link::geometry::Orientation;
+use bhu_link::channel::{ChannelSimulator, LinkConfig};
 use bhu_link::path::{
-    frequency_response, ray_spatial_matrix, subcarrier_offsets_hz, symbol_times_s, LinkEnds,
+    frequency_response, ray_spatial_matrix, subcarrier_offsets_hz, symbol_times_s,
 };
-use bhu_link::tr38901::{generate_link, ClusterOptions, LinkGeometry, Scenario};
 use bhu_npy::{write_file, NpyArray, NpyData};
 
 const SEED: u64 = 1;
@@ -45,27 +43,11 @@ fn main() {
     std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("creating {}: {e}", dir.display()));
 
     let config = LinkConfig::default();
-    let geometry = LinkGeometry {
-        bs_position_m: [-200.0, 0.0, 25.0],
-        ue_position_m: [-25.0, -25.0, 50.0],
-        carrier_hz: 3.5e9,
-    };
-    let mut rng = bhu_link::rng::stream(SEED, "link", &[0, 0]);
-    let link = generate_link(
-        Scenario::UmaAv,
-        &geometry,
-        &ClusterOptions::default(),
-        &mut rng,
-    )
-    .expect("default geometry is valid");
-    let rays = &link.rays;
-    let ends = LinkEnds {
-        bs_array: &config.bs_array,
-        bs_orientation: Orientation::facing(geometry.bs_position_m, [0.0, 0.0, 50.0]),
-        ue_array: &config.uav_array,
-        ue_orientation: Orientation::facing(geometry.ue_position_m, geometry.bs_position_m),
-        carrier_hz: geometry.carrier_hz,
-    };
+    let sim = ChannelSimulator::new(config.clone(), SEED).expect("default config is valid");
+    // UAV 0's rays in drop 0, exactly as the simulator draws them.
+    let (rays, large_scale) = sim.link_rays(0, 0).expect("default geometry is valid");
+    let rays = &rays;
+    let ends = sim.link_ends(0);
     let offsets = subcarrier_offsets_hz(config.subcarriers, config.subcarrier_spacing_hz);
     let times = symbol_times_s(config.symbols, config.subcarrier_spacing_hz);
     let displacement: Vec<[f64; 3]> = times
@@ -96,7 +78,7 @@ fn main() {
         &dir,
         "carrier_hz.npy",
         vec![],
-        NpyData::F64(vec![geometry.carrier_hz]),
+        NpyData::F64(vec![config.carrier_hz]),
     );
 
     let mut elapsed = Vec::with_capacity(REPEAT);
@@ -120,7 +102,7 @@ fn main() {
         "shape": [k, s, rx, tx],
         "rays": n,
         "delay_taps": delays.len(),
-        "los": link.large_scale.los,
+        "los": large_scale.los,
         "dir": dir.display().to_string(),
     });
     println!("{out}");

@@ -107,6 +107,19 @@ impl UpaConfig {
         }
     }
 
+    /// N1 × N2 single-polarised isotropic elements at half-wavelength spacing (tests, textbook
+    /// experiments).
+    pub fn isotropic(n_horizontal: usize, n_vertical: usize) -> Self {
+        Self {
+            n_horizontal,
+            n_vertical,
+            spacing_horizontal_wl: 0.5,
+            spacing_vertical_wl: 0.5,
+            polarization: Polarization::Single,
+            element: ElementPattern::Isotropic,
+        }
+    }
+
     /// Number of ports (elements), P = pol · N1 · N2.
     pub fn ports(&self) -> usize {
         self.polarization.count() * self.n_horizontal * self.n_vertical

@@ -348,8 +348,9 @@ impl ChannelSimulator {
         out
     }
 
-    /// Rays of UAV u's link in `drop` (drawn at the nominal position) and its large-scale state.
-    fn link_rays(&self, drop: usize, u: usize) -> Result<(Vec<Ray>, LargeScale), LinkError> {
+    /// Rays of UAV u's clustered link in `drop` (drawn at the nominal position) and its
+    /// large-scale state (an error for the parametric model, which has no rays).
+    pub fn link_rays(&self, drop: usize, u: usize) -> Result<(Vec<Ray>, LargeScale), LinkError> {
         let c = &self.config;
         let mut rng = stream(self.seed, "link", &[drop as u64, u as u64]);
         let geometry = LinkGeometry {
@@ -374,6 +375,18 @@ impl ChannelSimulator {
             ChannelModel::Parametric { .. } => Err(LinkError::InvalidParameter(
                 "parametric links have no clustered rays".into(),
             )),
+        }
+    }
+
+    /// Arrays, orientations and carrier of UAV u's link.
+    pub fn link_ends(&self, u: usize) -> LinkEnds<'_> {
+        let c = &self.config;
+        LinkEnds {
+            bs_array: &c.bs_array,
+            bs_orientation: c.bs_orientation(),
+            ue_array: &c.uav_array,
+            ue_orientation: c.uav_orientation(u),
+            carrier_hz: c.carrier_hz,
         }
     }
 
@@ -403,13 +416,7 @@ impl ChannelSimulator {
                     }
                     _ => {
                         let (rays, ls) = self.link_rays(drop, u)?;
-                        let ends = LinkEnds {
-                            bs_array: &c.bs_array,
-                            bs_orientation: c.bs_orientation(),
-                            ue_array: &c.uav_array,
-                            ue_orientation: c.uav_orientation(u),
-                            carrier_hz: c.carrier_hz,
-                        };
+                        let ends = self.link_ends(u);
                         (
                             frequency_response(&rays, &ends, &offsets, &times, &displacement),
                             ls,

@@ -184,18 +184,10 @@ impl ParametricChannel {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::array::{ElementPattern, Polarization};
     use rand::SeedableRng;
 
     fn single(n1: usize, n2: usize) -> UpaConfig {
-        UpaConfig {
-            n_horizontal: n1,
-            n_vertical: n2,
-            spacing_horizontal_wl: 0.5,
-            spacing_vertical_wl: 0.5,
-            polarization: Polarization::Single,
-            element: ElementPattern::Isotropic,
-        }
+        UpaConfig::isotropic(n1, n2)
     }
 
     #[test]

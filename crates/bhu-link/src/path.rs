@@ -148,17 +148,9 @@ pub fn symbol_times_s(num_symbols: usize, spacing_hz: f64) -> Vec<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::array::{ElementPattern, Polarization};
 
     fn iso(n1: usize, n2: usize) -> UpaConfig {
-        UpaConfig {
-            n_horizontal: n1,
-            n_vertical: n2,
-            spacing_horizontal_wl: 0.5,
-            spacing_vertical_wl: 0.5,
-            polarization: Polarization::Single,
-            element: ElementPattern::Isotropic,
-        }
+        UpaConfig::isotropic(n1, n2)
     }
 
     #[test]
