@@ -85,5 +85,71 @@ pub fn run(a: &DemoArgs) -> Result<()> {
         s.elapsed_s,
         link_dir.display()
     );
+    sparse_stage(a, &s)
+}
+
+/// Stage 2: every UAV image is sparsified (gradient importance, paper score, κ = 0.25, 8 bit),
+/// packed, sent at the throughput the link stage gave that UAV, decoded and reconstructed.
+fn sparse_stage(a: &DemoArgs, s: &crate::link::SimulationSummary) -> Result<()> {
+    use bhu_sparse::cost::paper_bits;
+    use bhu_sparse::importance::ImportanceMap;
+    use bhu_sparse::pipeline::{receive, received_image, transmit, SparsifyParams};
+    use bhu_sparse::recon::ReconParams;
+    let (width, height, kappa) = (480, 224, 0.25);
+    let dir = a.out.join("sparse");
+    crate::output::ensure_dir(&dir)?;
+    println!(
+        "\nTop-K sparsification: {width}×{height} RGB test cards (procedural traffic scenes until the scene renderer lands),"
+    );
+    println!("gradient importance, paper score, κ = {kappa}, 8 bit, masked Gaussian reconstruction (σ = 1).");
+    println!(
+        "  {:>5} {:>3} {:>8} {:>12} {:>12} {:>9} {:>12} {:>12}",
+        "frame",
+        "UAV",
+        "pixels",
+        "paper kbit",
+        "packet kbit",
+        "PSNR dB",
+        "lat. paper",
+        "lat. packet"
+    );
+    for (f, (_, policies, _)) in s.frames.iter().enumerate() {
+        let joint = &policies[0];
+        for (u, rate) in joint.rates.iter().enumerate() {
+            let card = crate::testcard::traffic_card(width, height, a.seed, u, f);
+            let importance = ImportanceMap::gradient(&card);
+            let params = SparsifyParams {
+                kappa,
+                frame_id: f as u32,
+                uav_id: u as u16,
+                ..Default::default()
+            };
+            let tx = transmit(&card, &importance, &params)?;
+            let (recon, packet) = receive(&tx.packet, &ReconParams::default())?;
+            let throughput = rate * s.bandwidth_hz;
+            let d_u = paper_bits(kappa, width, height, 3, 8);
+            let packet_bits = tx.packet.len() as f64 * 8.0;
+            println!(
+                "  {f:>5} {u:>3} {:>8} {:>12.1} {:>12.1} {:>9.2} {:>9.2} ms {:>9.2} ms",
+                tx.indices.len(),
+                d_u / 1e3,
+                packet_bits / 1e3,
+                recon.psnr_db(&card)?,
+                bhu_sparse::cost::latency_s(d_u, throughput) * 1e3,
+                bhu_sparse::cost::latency_s(packet_bits, throughput) * 1e3
+            );
+            if f == 0 {
+                let (sparse, _) = received_image(&packet);
+                crate::sparsify::write_png(&dir.join(format!("uav{u}_image.png")), &card)?;
+                crate::sparsify::write_png(&dir.join(format!("uav{u}_sparse.png")), &sparse)?;
+                crate::sparsify::write_png(&dir.join(format!("uav{u}_recon.png")), &recon)?;
+                crate::output::write_atomic(&dir.join(format!("uav{u}_packet.bin")), &tx.packet)?;
+            }
+        }
+    }
+    println!(
+        "Wrote {}/uav*_{{image,sparse,recon}}.png and uav*_packet.bin (frame 0)",
+        dir.display()
+    );
     Ok(())
 }

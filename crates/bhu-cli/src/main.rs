@@ -4,6 +4,8 @@ mod demo;
 mod link;
 mod output;
 mod plot;
+mod sparsify;
+mod testcard;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -22,13 +24,16 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
-    /// Run the end-to-end demonstration on built-in defaults (today: the link layer — 4 UAVs at
-    /// 50 m, one BS, a few frames of TR 38.901 UMa-AV channels, exact precoder search, rates,
-    /// latencies and bounds). Writes its tables and plots to --out.
+    /// Run the end-to-end demonstration on built-in defaults: the link layer (4 UAVs at 50 m, one BS,
+    /// a few frames of TR 38.901 UMa-AV channels, exact precoder search, rates, latencies, bounds),
+    /// then Top-K sparsification of every UAV image sent at that link's throughput. Writes its
+    /// tables, images and plots to --out.
     Demo(demo::DemoArgs),
     /// The wireless link layer: 3GPP aerial channels, Type-I codebook, MU-MIMO MMSE, exact search.
     #[command(subcommand)]
     Link(link::LinkCommand),
+    /// Top-K visual sparsification: importance scores, exact selection, packets, reconstruction.
+    Sparsify(sparsify::SparsifyArgs),
 }
 
 fn main() -> ExitCode {
@@ -36,6 +41,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Demo(args) => demo::run(&args),
         Command::Link(cmd) => link::run(cmd),
+        Command::Sparsify(args) => sparsify::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -21,7 +21,7 @@ pub enum NpyError {
     Format(String),
     #[error("unsupported .npy content: {0}")]
     Unsupported(String),
-    #[error("I/O error on {path}: {source}")]
+    #[error("cannot access {path}")]
     Io {
         path: String,
         source: std::io::Error,

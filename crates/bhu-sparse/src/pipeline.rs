@@ -1,0 +1,128 @@
+//! The whole transmission path of one UAV image: score → select → encode, and on the ground
+//! decode → reconstruct.
+
+use crate::image::Image;
+use crate::importance::ImportanceMap;
+use crate::packet::{self, Packet};
+use crate::recon::{ReconParams, Reconstructor};
+use crate::score::{scores, ScoreKind};
+use crate::select::select_top_k;
+use crate::SparseError;
+
+/// Sender-side parameters.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SparsifyParams {
+    /// Top-K ratio κ ∈ (0, 1].
+    pub kappa: f64,
+    /// Score used for the selection. Default: the paper's.
+    pub score: ScoreKind,
+    /// Bits per value M (1..=16). Default 8.
+    pub bits: u8,
+    pub uav_id: u16,
+    pub frame_id: u32,
+}
+
+impl Default for SparsifyParams {
+    fn default() -> Self {
+        Self {
+            kappa: 0.25,
+            score: ScoreKind::Paper,
+            bits: 8,
+            uav_id: 0,
+            frame_id: 0,
+        }
+    }
+}
+
+/// What the UAV sends.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Transmission {
+    /// Selected pixel indices, ascending.
+    pub indices: Vec<u32>,
+    /// The encoded packet.
+    pub packet: Vec<u8>,
+}
+
+/// Scores the importance map, selects the Top-K pixels and encodes them.
+pub fn transmit(
+    image: &Image,
+    importance: &ImportanceMap,
+    p: &SparsifyParams,
+) -> Result<Transmission, SparseError> {
+    if importance.height != image.height || importance.width != image.width {
+        return Err(SparseError::Shape(format!(
+            "importance map is {}×{} (H×W) but the image is {}×{}",
+            importance.height, importance.width, image.height, image.width
+        )));
+    }
+    let s = scores(importance, p.score);
+    let indices = select_top_k(&s, p.kappa)?;
+    let packet = packet::encode(
+        p.uav_id,
+        p.frame_id,
+        image,
+        &indices,
+        p.kappa as f32,
+        p.bits,
+    )?;
+    Ok(Transmission { indices, packet })
+}
+
+/// The received image Ĩ (dequantised values at received pixels, zeros elsewhere) and its mask.
+pub fn received_image(packet: &Packet) -> (Image, Vec<u8>) {
+    let mut img = Image::zeros(1, 1, 1);
+    let mask = fill_received(packet, &mut img);
+    (img, mask)
+}
+
+/// Writes Ĩ into `img` (reshaped and cleared) and returns the mask.
+fn fill_received(packet: &Packet, img: &mut Image) -> Vec<u8> {
+    let h = &packet.header;
+    let (c, height, width) = (h.channels as usize, h.height as usize, h.width as usize);
+    let n = height * width;
+    img.channels = c;
+    img.height = height;
+    img.width = width;
+    img.data.clear();
+    img.data.resize(c * n, 0.0);
+    let bits = h.bits;
+    for (k, &p) in packet.indices.iter().enumerate() {
+        for ch in 0..c {
+            img.data[ch * n + p as usize] = packet::dequantize(packet.values[k * c + ch], bits);
+        }
+    }
+    packet.mask()
+}
+
+/// Decodes a packet and reconstructs the full image.
+pub fn receive(bytes: &[u8], recon: &ReconParams) -> Result<(Image, Packet), SparseError> {
+    let mut rx = Receiver::new(*recon);
+    let packet = rx.receive(bytes)?.1;
+    Ok((rx.image, packet))
+}
+
+/// The ground server's side for one stream of packets: keeps its reconstruction buffers.
+#[derive(Clone, Debug)]
+pub struct Receiver {
+    recon: Reconstructor,
+    sparse: Image,
+    image: Image,
+}
+
+impl Receiver {
+    pub fn new(params: ReconParams) -> Self {
+        Self {
+            recon: Reconstructor::new(params),
+            sparse: Image::zeros(1, 1, 1),
+            image: Image::zeros(1, 1, 1),
+        }
+    }
+
+    /// Decodes a packet and reconstructs the full image into the receiver's frame buffer.
+    pub fn receive(&mut self, bytes: &[u8]) -> Result<(&Image, Packet), SparseError> {
+        let packet = packet::decode(bytes)?;
+        let mask = fill_received(&packet, &mut self.sparse);
+        self.recon.run_into(&self.sparse, &mask, &mut self.image)?;
+        Ok((&self.image, packet))
+    }
+}

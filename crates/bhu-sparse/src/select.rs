@@ -1,0 +1,139 @@
+//! Top-K selection (eq. `top_k score`, constraint `o1a`): exactly n = max(1, ⌊κ·X·Y⌋) pixels with
+//! the largest scores; equal scores are ordered by pixel index (smaller first), so the set is unique.
+//! Expected linear time: a quickselect (`select_nth_unstable_by`) on a total order.
+
+use crate::SparseError;
+
+/// n = max(1, ⌊κ·pixels⌋) for κ ∈ (0, 1].
+pub fn selection_count(kappa: f64, pixels: usize) -> Result<usize, SparseError> {
+    if !(kappa.is_finite() && kappa > 0.0 && kappa <= 1.0) {
+        return Err(SparseError::InvalidParameter(format!(
+            "κ must be in (0, 1], got {kappa}"
+        )));
+    }
+    Ok(((kappa * pixels as f64).floor() as usize).clamp(1, pixels.max(1)))
+}
+
+/// A u64 whose ascending order is the descending `f64::total_cmp` order of the score.
+#[inline]
+fn descending_key(v: f64) -> u64 {
+    let bits = v.to_bits();
+    let ascending = if bits >> 63 == 1 {
+        !bits
+    } else {
+        bits | (1 << 63)
+    };
+    !ascending
+}
+
+/// The k-th smallest key (0-based) by two radix-histogram passes (top 12 bits, next 16 bits) that
+/// narrow the candidates, then a quickselect among the few left.
+fn nth_smallest(keys: &[u64], k: usize) -> u64 {
+    // Finds the bucket holding rank `rank` and the rank within it.
+    fn bucket_of(hist: &[usize], mut rank: usize) -> (usize, usize) {
+        let mut b = 0;
+        while rank >= hist[b] {
+            rank -= hist[b];
+            b += 1;
+        }
+        (b, rank)
+    }
+    let mut hist1 = vec![0usize; 1 << 12];
+    for &key in keys {
+        hist1[(key >> 52) as usize] += 1;
+    }
+    let (b1, rank) = bucket_of(&hist1, k);
+    let mut hist2 = vec![0usize; 1 << 16];
+    for &key in keys {
+        if key >> 52 == b1 as u64 {
+            hist2[((key >> 36) & 0xFFFF) as usize] += 1;
+        }
+    }
+    let (b2, rank) = bucket_of(&hist2, rank);
+    let prefix = ((b1 as u64) << 16) | b2 as u64;
+    let mut candidates: Vec<u64> = keys
+        .iter()
+        .copied()
+        .filter(|&key| key >> 36 == prefix)
+        .collect();
+    let (_, &mut t, _) = candidates.select_nth_unstable(rank);
+    t
+}
+
+/// Indices (ascending) of the n pixels with the largest scores.
+///
+/// The n-th largest score t is found by quickselect on order-preserving integer keys; then one
+/// pass in index order takes every score above t and the first ties equal to t.
+pub fn select_top_k(scores: &[f64], kappa: f64) -> Result<Vec<u32>, SparseError> {
+    if scores.is_empty() || scores.len() > u32::MAX as usize {
+        return Err(SparseError::Shape(format!(
+            "cannot select from {} scores",
+            scores.len()
+        )));
+    }
+    if let Some(p) = scores.iter().position(|v| v.is_nan()) {
+        return Err(SparseError::InvalidParameter(format!(
+            "score of pixel {p} is NaN"
+        )));
+    }
+    let n = selection_count(kappa, scores.len())?;
+    if n == scores.len() {
+        return Ok((0..scores.len() as u32).collect());
+    }
+    let keys: Vec<u64> = scores.iter().map(|&v| descending_key(v)).collect();
+    let threshold = nth_smallest(&keys, n - 1);
+    let above = keys.iter().filter(|&&k| k < threshold).count();
+    let mut ties = n - above;
+    let mut out = Vec::with_capacity(n);
+    for (p, &k) in keys.iter().enumerate() {
+        if k < threshold {
+            out.push(p as u32);
+        } else if k == threshold && ties > 0 {
+            out.push(p as u32);
+            ties -= 1;
+        }
+    }
+    Ok(out)
+}
+
+/// 0/1 mask (`[H][W]`, 1 = selected) of a sorted index set.
+pub fn mask_of(indices: &[u32], pixels: usize) -> Vec<u8> {
+    let mut m = vec![0u8; pixels];
+    for &i in indices {
+        if let Some(v) = m.get_mut(i as usize) {
+            *v = 1;
+        }
+    }
+    m
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    #[test]
+    fn ties_go_to_the_smaller_index_and_count_is_floor() {
+        let s = vec![1.0, 2.0, 2.0, 0.0, 2.0];
+        assert_eq!(select_top_k(&s, 0.4).unwrap(), vec![1, 2]);
+        assert_eq!(select_top_k(&s, 1e-9).unwrap(), vec![1]);
+        assert_eq!(select_top_k(&s, 1.0).unwrap().len(), 5);
+        assert!(select_top_k(&s, 0.0).is_err());
+        assert!(select_top_k(&s, 1.5).is_err());
+        assert!(select_top_k(&[f64::NAN], 1.0).is_err());
+    }
+
+    proptest! {
+        #[test]
+        fn selection_equals_sorting(scores in proptest::collection::vec(-3i32..3, 1..200), kappa in 0.001f64..1.0) {
+            let s: Vec<f64> = scores.iter().map(|&v| v as f64).collect();
+            let got = select_top_k(&s, kappa).unwrap();
+            let mut order: Vec<usize> = (0..s.len()).collect();
+            order.sort_by(|&a, &b| s[b].total_cmp(&s[a]).then(a.cmp(&b)));
+            let n = selection_count(kappa, s.len()).unwrap();
+            let mut want: Vec<u32> = order[..n].iter().map(|&i| i as u32).collect();
+            want.sort_unstable();
+            prop_assert_eq!(got, want);
+        }
+    }
+}
