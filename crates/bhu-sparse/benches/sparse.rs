@@ -14,6 +14,11 @@ use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use std::hint::black_box;
 use std::time::Duration;
 
+// The bhu binary's allocator: it keeps freed frame buffers instead of returning them to the OS,
+// so a per-frame allocation costs no page faults.
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 #[path = "../examples/bench_image.rs"]
 #[allow(dead_code)]
 mod bench_image;

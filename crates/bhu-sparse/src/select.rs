@@ -26,7 +26,7 @@ fn descending_key(v: f64) -> u64 {
     !ascending
 }
 
-/// The k-th smallest key (0-based) by two radix-histogram passes (top 12 bits, next 16 bits) that
+/// The k-th smallest key (0-based) by two radix-histogram passes (top 12 bits, next 12 bits) that
 /// narrow the candidates, then a quickselect among the few left.
 fn nth_smallest(keys: &[u64], k: usize) -> u64 {
     // Finds the bucket holding rank `rank` and the rank within it.
@@ -38,10 +38,18 @@ fn nth_smallest(keys: &[u64], k: usize) -> u64 {
         }
         (b, rank)
     }
-    let mut hist1 = vec![0usize; 1 << 12];
-    for &key in keys {
-        hist1[(key >> 52) as usize] += 1;
+    // Four interleaved histograms: skewed keys hit the same counters, and one histogram would
+    // serialise on the store-to-load dependency of repeated increments.
+    let mut sub = vec![[0u32; 4]; 1 << 12];
+    for chunk in keys.chunks(4) {
+        for (lane, &key) in chunk.iter().enumerate() {
+            sub[(key >> 52) as usize][lane] += 1;
+        }
     }
+    let hist1: Vec<usize> = sub
+        .iter()
+        .map(|h| h.iter().map(|&c| c as usize).sum())
+        .collect();
     let (b1, rank) = bucket_of(&hist1, k);
     let mut hist2 = vec![0usize; 1 << 16];
     for &key in keys {
@@ -82,15 +90,36 @@ pub fn select_top_k(scores: &[f64], kappa: f64) -> Result<Vec<u32>, SparseError>
     }
     let keys: Vec<u64> = scores.iter().map(|&v| descending_key(v)).collect();
     let threshold = nth_smallest(&keys, n - 1);
-    let above = keys.iter().filter(|&&k| k < threshold).count();
-    let mut ties = n - above;
-    let mut out = Vec::with_capacity(n);
+    // Branch-free gather of the keys above the threshold (ascending index order).
+    let mut above = vec![0u32; n];
+    let mut len = 0;
     for (p, &k) in keys.iter().enumerate() {
-        if k < threshold {
-            out.push(p as u32);
-        } else if k == threshold && ties > 0 {
-            out.push(p as u32);
-            ties -= 1;
+        if len < n {
+            above[len] = p as u32;
+        }
+        len += (k < threshold) as usize;
+    }
+    above.truncate(len);
+    // The first ties at the threshold fill the rest, merged in index order.
+    let ties: Vec<u32> = keys
+        .iter()
+        .enumerate()
+        .filter(|(_, &k)| k == threshold)
+        .take(n - len)
+        .map(|(p, _)| p as u32)
+        .collect();
+    if ties.is_empty() {
+        return Ok(above);
+    }
+    let mut out = Vec::with_capacity(n);
+    let (mut i, mut j) = (0, 0);
+    while i < above.len() || j < ties.len() {
+        if j == ties.len() || (i < above.len() && above[i] < ties[j]) {
+            out.push(above[i]);
+            i += 1;
+        } else {
+            out.push(ties[j]);
+            j += 1;
         }
     }
     Ok(out)
