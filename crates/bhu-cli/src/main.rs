@@ -8,6 +8,10 @@ mod sparsify;
 mod testcard;
 
 use clap::{Parser, Subcommand};
+
+// Keeps freed frame buffers for reuse instead of returning them to the OS (no per-frame page faults).
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 use std::process::ExitCode;
 
 /// bhu: several UAVs watch ground traffic from 50 m, send their most informative pixels over a

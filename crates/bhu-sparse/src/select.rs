@@ -26,48 +26,6 @@ fn descending_key(v: f64) -> u64 {
     !ascending
 }
 
-/// The k-th smallest key (0-based) by two radix-histogram passes (top 12 bits, next 12 bits) that
-/// narrow the candidates, then a quickselect among the few left.
-fn nth_smallest(keys: &[u64], k: usize) -> u64 {
-    // Finds the bucket holding rank `rank` and the rank within it.
-    fn bucket_of(hist: &[usize], mut rank: usize) -> (usize, usize) {
-        let mut b = 0;
-        while rank >= hist[b] {
-            rank -= hist[b];
-            b += 1;
-        }
-        (b, rank)
-    }
-    // Four interleaved histograms: skewed keys hit the same counters, and one histogram would
-    // serialise on the store-to-load dependency of repeated increments.
-    let mut sub = vec![[0u32; 4]; 1 << 12];
-    for chunk in keys.chunks(4) {
-        for (lane, &key) in chunk.iter().enumerate() {
-            sub[(key >> 52) as usize][lane] += 1;
-        }
-    }
-    let hist1: Vec<usize> = sub
-        .iter()
-        .map(|h| h.iter().map(|&c| c as usize).sum())
-        .collect();
-    let (b1, rank) = bucket_of(&hist1, k);
-    let mut hist2 = vec![0usize; 1 << 16];
-    for &key in keys {
-        if key >> 52 == b1 as u64 {
-            hist2[((key >> 36) & 0xFFFF) as usize] += 1;
-        }
-    }
-    let (b2, rank) = bucket_of(&hist2, rank);
-    let prefix = ((b1 as u64) << 16) | b2 as u64;
-    let mut candidates: Vec<u64> = keys
-        .iter()
-        .copied()
-        .filter(|&key| key >> 36 == prefix)
-        .collect();
-    let (_, &mut t, _) = candidates.select_nth_unstable(rank);
-    t
-}
-
 /// Indices (ascending) of the n pixels with the largest scores.
 ///
 /// The n-th largest score t is found by quickselect on order-preserving integer keys; then one
@@ -89,7 +47,8 @@ pub fn select_top_k(scores: &[f64], kappa: f64) -> Result<Vec<u32>, SparseError>
         return Ok((0..scores.len() as u32).collect());
     }
     let keys: Vec<u64> = scores.iter().map(|&v| descending_key(v)).collect();
-    let threshold = nth_smallest(&keys, n - 1);
+    let mut scratch = keys.clone();
+    let threshold = *scratch.select_nth_unstable(n - 1).1;
     // Branch-free gather of the keys above the threshold (ascending index order).
     let mut above = vec![0u32; n];
     let mut len = 0;
