@@ -96,19 +96,30 @@ pub fn cdf_panels(path: &Path, x_label: &str, panels: &[(String, Vec<CdfSeries>)
                         PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2))
                     });
             }
-            chart
-                .configure_series_labels()
-                .position(SeriesLabelPosition::LowerRight)
-                .label_font(("sans-serif", 14))
-                .background_style(WHITE.mix(0.8))
-                .border_style(BLACK)
-                .draw()
-                .map_err(|e| anyhow!("plot: {e}"))?;
+            draw_legend(&mut chart)?;
         }
         root.present().map_err(|e| anyhow!("plot: {e}"))?;
     }
     let img = encode_png(&buf, w, h)?;
     crate::output::write_atomic(path, &img)
+}
+
+type Chart<'a, 'b> = ChartContext<
+    'a,
+    BitMapBackend<'b>,
+    Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+>;
+
+/// The legend box, lower right, as every bhu plot draws it.
+fn draw_legend<'a, 'b: 'a>(chart: &mut Chart<'a, 'b>) -> Result<()> {
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::LowerRight)
+        .label_font(("sans-serif", 14))
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| anyhow!("plot: {e}"))
 }
 
 /// RGB buffer → PNG bytes.
@@ -188,14 +199,7 @@ pub fn line_panels(
                     .draw_series(s.points.iter().map(|&p| Circle::new(p, 3, color.filled())))
                     .map_err(|e| anyhow!("plot: {e}"))?;
             }
-            chart
-                .configure_series_labels()
-                .position(SeriesLabelPosition::LowerRight)
-                .label_font(("sans-serif", 14))
-                .background_style(WHITE.mix(0.8))
-                .border_style(BLACK)
-                .draw()
-                .map_err(|e| anyhow!("plot: {e}"))?;
+            draw_legend(&mut chart)?;
         }
         root.present().map_err(|e| anyhow!("plot: {e}"))?;
     }

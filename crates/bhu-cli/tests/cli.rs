@@ -5,76 +5,11 @@
 
 use serde_json::Value;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+
+mod common;
+use common::{fails, ok, ok_json};
 
 // ------------------------------------------------------------------------------------------ helpers
-
-fn bhu(args: &[&str], cwd: &Path) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_bhu"))
-        .args(args)
-        .current_dir(cwd)
-        .env("RUST_BACKTRACE", "0")
-        .output()
-        .expect("the bhu binary runs")
-}
-
-fn text(bytes: &[u8]) -> String {
-    String::from_utf8_lossy(bytes).into_owned()
-}
-
-/// Runs bhu, asserts success, returns stdout.
-fn ok(args: &[&str], cwd: &Path) -> String {
-    let out = bhu(args, cwd);
-    assert!(
-        out.status.success(),
-        "bhu {args:?} failed ({:?})\nstdout:\n{}\nstderr:\n{}",
-        out.status,
-        text(&out.stdout),
-        text(&out.stderr)
-    );
-    assert!(!text(&out.stderr).contains("panicked"));
-    text(&out.stdout)
-}
-
-/// Runs bhu with `--json`-style output and parses stdout.
-fn ok_json(args: &[&str], cwd: &Path) -> Value {
-    let stdout = ok(args, cwd);
-    serde_json::from_str(&stdout)
-        .unwrap_or_else(|e| panic!("bhu {args:?} printed invalid JSON ({e}):\n{stdout}"))
-}
-
-/// Runs bhu, asserts a clean failure: non-zero exit, no panic, and a stderr message containing
-/// every one of `words` (case-insensitive). Returns stderr.
-fn fails(args: &[&str], cwd: &Path, words: &[&str]) -> String {
-    let out = bhu(args, cwd);
-    let stderr = text(&out.stderr);
-    assert!(
-        !out.status.success(),
-        "bhu {args:?} should fail but succeeded\nstdout:\n{}",
-        text(&out.stdout)
-    );
-    assert_ne!(
-        out.status.code(),
-        Some(101),
-        "bhu {args:?} exited like a panic:\n{stderr}"
-    );
-    assert!(
-        out.status.code().is_some(),
-        "bhu {args:?} died from a signal:\n{stderr}"
-    );
-    assert!(
-        !stderr.contains("panicked"),
-        "bhu {args:?} panicked:\n{stderr}"
-    );
-    let lower = stderr.to_lowercase();
-    for w in words {
-        assert!(
-            lower.contains(&w.to_lowercase()),
-            "bhu {args:?}: stderr lacks {w:?}:\n{stderr}"
-        );
-    }
-    stderr
-}
 
 /// Sorted names of the entries of `dir`.
 fn listing(dir: &Path) -> Vec<String> {

@@ -37,33 +37,37 @@ pub fn select_top_k(scores: &[f64], kappa: f64) -> Result<Vec<u32>, SparseError>
             scores.len()
         )));
     }
-    if let Some(p) = scores.iter().position(|v| v.is_nan()) {
+    let n = selection_count(kappa, scores.len())?;
+    let mut keys: Vec<u64> = Vec::with_capacity(scores.len());
+    let mut nan = false;
+    for &v in scores {
+        nan |= v.is_nan();
+        keys.push(descending_key(v));
+    }
+    if nan {
+        let p = scores.iter().position(|v| v.is_nan()).unwrap_or(0);
         return Err(SparseError::InvalidParameter(format!(
             "score of pixel {p} is NaN"
         )));
     }
-    let n = selection_count(kappa, scores.len())?;
     if n == scores.len() {
         return Ok((0..scores.len() as u32).collect());
     }
-    let keys: Vec<u64> = scores.iter().map(|&v| descending_key(v)).collect();
-    let mut scratch = keys.clone();
-    let threshold = *scratch.select_nth_unstable(n - 1).1;
-    // Branch-free gather of the keys above the threshold (ascending index order).
+    let threshold = *keys.select_nth_unstable(n - 1).1;
+    // Branch-free gather of the keys above the threshold (ascending index order). At most n − 1
+    // keys lie strictly above the n-th, so every write lands inside the buffer.
     let mut above = vec![0u32; n];
     let mut len = 0;
-    for (p, &k) in keys.iter().enumerate() {
-        if len < n {
-            above[len] = p as u32;
-        }
-        len += (k < threshold) as usize;
+    for (p, &v) in scores.iter().enumerate() {
+        above[len] = p as u32;
+        len += (descending_key(v) < threshold) as usize;
     }
     above.truncate(len);
     // The first ties at the threshold fill the rest, merged in index order.
-    let ties: Vec<u32> = keys
+    let ties: Vec<u32> = scores
         .iter()
         .enumerate()
-        .filter(|(_, &k)| k == threshold)
+        .filter(|(_, &v)| descending_key(v) == threshold)
         .take(n - len)
         .map(|(p, _)| p as u32)
         .collect();
