@@ -132,9 +132,18 @@ fn conv_cols(src: &[f32], h: usize, w: usize, taps: &[f32], dst: &mut [f32]) {
 }
 
 /// Separable 2-D convolution (rows, then columns) with a ring of 2r+1 row-filtered rows, so the
-/// intermediate image never leaves the cache.
+/// intermediate image never leaves the cache. `fill(y, row)` writes source row y (the source image
+/// itself is never materialised).
 #[inline(always)]
-fn conv_2d(src: &[f32], h: usize, w: usize, taps: &[f32], ring: &mut [f32], dst: &mut [f32]) {
+fn conv_2d(
+    fill: impl Fn(usize, &mut [f32]),
+    h: usize,
+    w: usize,
+    taps: &[f32],
+    ring: &mut [f32],
+    source_row: &mut [f32],
+    dst: &mut [f32],
+) {
     let r = taps.len() / 2;
     let slots = taps.len();
     let mut next = 0; // next source row to filter into the ring
@@ -142,13 +151,8 @@ fn conv_2d(src: &[f32], h: usize, w: usize, taps: &[f32], ring: &mut [f32], dst:
         let last = (y + r).min(h - 1);
         while next <= last {
             let slot = next % slots;
-            conv_rows(
-                &src[next * w..(next + 1) * w],
-                1,
-                w,
-                taps,
-                &mut ring[slot * w..(slot + 1) * w],
-            );
+            fill(next, source_row);
+            conv_rows(source_row, 1, w, taps, &mut ring[slot * w..(slot + 1) * w]);
             next += 1;
         }
         let out = &mut dst[y * w..(y + 1) * w];
@@ -442,21 +446,31 @@ impl Reconstructor {
             self.tmp.resize(len, 0.0);
         }
         // Plane 0: the mask m; planes 1..=C: m·Ĩ_c. Both passes run over every plane.
-        mask_planes(sparse, mask, &mut self.planes);
         if 2 * r < 65 {
             self.tmp.resize(taps.len() * w, 0.0);
+            self.planes.resize(w, 0.0);
             for k in 0..=c_len {
-                let range = k * n..(k + 1) * n;
-                conv_2d(
-                    &self.planes[range.clone()],
-                    h,
-                    w,
-                    &taps,
-                    &mut self.tmp,
-                    &mut self.conv[range],
-                );
+                let dst = &mut self.conv[k * n..(k + 1) * n];
+                if k == 0 {
+                    let fill = |y: usize, row: &mut [f32]| {
+                        for (o, &mv) in row.iter_mut().zip(&mask[y * w..(y + 1) * w]) {
+                            *o = (mv != 0) as u8 as f32;
+                        }
+                    };
+                    conv_2d(fill, h, w, &taps, &mut self.tmp, &mut self.planes[..w], dst);
+                } else {
+                    let plane = sparse.plane(k - 1);
+                    let fill = |y: usize, row: &mut [f32]| {
+                        let (src, mm) = (&plane[y * w..(y + 1) * w], &mask[y * w..(y + 1) * w]);
+                        for ((o, &v), &mv) in row.iter_mut().zip(src).zip(mm) {
+                            *o = v * ((mv != 0) as u8 as f32);
+                        }
+                    };
+                    conv_2d(fill, h, w, &taps, &mut self.tmp, &mut self.planes[..w], dst);
+                }
             }
         } else {
+            mask_planes(sparse, mask, &mut self.planes);
             for k in 0..=c_len {
                 let range = k * n..(k + 1) * n;
                 conv_rows(
@@ -470,7 +484,6 @@ impl Reconstructor {
             }
         }
         let (den_masked, nums) = self.conv.split_at(n);
-        let (m, received) = self.planes.split_at(n);
         // Σ g over the clipped window = (Σ clipped taps in y)(Σ clipped taps in x).
         let clipped = |i: usize, len: usize| -> f32 {
             (0..taps.len())
@@ -484,7 +497,7 @@ impl Reconstructor {
         let gx: Vec<f32> = (0..w).map(|x| clipped(x, w)).collect();
         let keep = if params.keep_received { 1.0f32 } else { 0.0 };
         for c in 0..c_len {
-            let (num, rec) = (&nums[c * n..(c + 1) * n], &received[c * n..(c + 1) * n]);
+            let (num, rec) = (&nums[c * n..(c + 1) * n], sparse.plane(c));
             let dst = &mut out.data[c * n..(c + 1) * n];
             for y in 0..h {
                 let row = y * w..(y + 1) * w;
@@ -493,7 +506,7 @@ impl Reconstructor {
                     &mut dst[row.clone()],
                     &num[row.clone()],
                     &rec[row.clone()],
-                    &m[row.clone()],
+                    &mask[row.clone()],
                     &den_masked[row],
                 );
                 // Branch-free: the interpolated value, then the received value where kept
@@ -504,7 +517,7 @@ impl Reconstructor {
                             d.iter_mut().zip(nu).zip(re).zip(mm).zip(dm)
                         {
                             let q = a / dv.max(f32::MIN_POSITIVE);
-                            let k = mv * keep;
+                            let k = ((mv != 0) as u8 as f32) * keep;
                             *o = b * k + q * (1.0 - k);
                         }
                     }
@@ -513,18 +526,53 @@ impl Reconstructor {
                             d.iter_mut().zip(nu).zip(re).zip(mm).zip(&gx)
                         {
                             let q = a / (gy * g);
-                            let k = mv * keep;
+                            let k = ((mv != 0) as u8 as f32) * keep;
                             *o = b * k + q * (1.0 - k);
                         }
                     }
                 }
             }
         }
-        // No received pixel in the window ⇔ Σ g·m = 0 (weights are positive): push–pull.
-        if den_masked.iter().any(|&d| d <= 0.0) {
+        // No received pixel in the window ⇔ Σ g·m = 0 (weights are positive): push–pull. A few
+        // such pixels are filled from direct block sums (the same 2^l × 2^l blocks the pyramid
+        // holds); many build the pyramid once.
+        let holes: Vec<usize> = (0..n).filter(|&p| den_masked[p] <= 0.0).collect();
+        if !holes.is_empty() && holes.len() <= 64 {
+            for &p in &holes {
+                let (y, x) = (p / w, p % w);
+                for l in 1..usize::BITS {
+                    let (y0, x0) = ((y >> l) << l, (x >> l) << l);
+                    let (y1, x1) = ((y0 + (1 << l)).min(h), (x0 + (1 << l)).min(w));
+                    let weight: f32 = (y0..y1)
+                        .map(|yy| {
+                            mask[yy * w + x0..yy * w + x1]
+                                .iter()
+                                .filter(|&&v| v != 0)
+                                .count() as f32
+                        })
+                        .sum();
+                    if weight > 0.0 {
+                        for c in 0..c_len {
+                            let plane = sparse.plane(c);
+                            let sum: f32 = (y0..y1)
+                                .flat_map(|yy| (x0..x1).map(move |xx| yy * w + xx))
+                                .filter(|&q| mask[q] != 0)
+                                .map(|q| plane[q])
+                                .sum();
+                            out.data[c * n + p] = sum / weight;
+                        }
+                        break;
+                    }
+                    if y0 == 0 && x0 == 0 && y1 == h && x1 == w {
+                        break; // the whole image holds no received pixel: stays 0
+                    }
+                }
+            }
+        } else if !holes.is_empty() {
+            mask_planes(sparse, mask, &mut self.planes);
             let count = build_pyramid(&mut self.levels, &self.planes, h, w, c_len + 1);
             let levels = &self.levels[..count];
-            for (p, _) in den_masked.iter().enumerate().filter(|(_, &d)| d <= 0.0) {
+            for &p in &holes {
                 for c in 0..c_len {
                     out.data[c * n + p] = pull(levels, c, p / w, p % w);
                 }

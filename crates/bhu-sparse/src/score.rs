@@ -84,35 +84,40 @@ fn scores_impl(map: &ImportanceMap, kind: ScoreKind) -> Vec<f64> {
             }
         }
     }
-    for y in 0..h {
-        for x in 0..w {
-            let interior = y > 0 && x > 0 && y + 1 < h && x + 1 < w;
-            if interior && kind == ScoreKind::Paper {
-                continue;
-            }
-            let centre = s[y * w + x];
-            let (mut sum, mut count) = (0.0, 0usize);
-            for dy in -1i64..=1 {
-                for dx in -1i64..=1 {
-                    let (yy, xx) = (y as i64 + dy, x as i64 + dx);
-                    if (dy == 0 && dx == 0) || yy < 0 || xx < 0 || yy >= h as i64 || xx >= w as i64
-                    {
-                        continue;
-                    }
-                    let v = s[yy as usize * w + xx as usize];
-                    sum += if kind == ScoreKind::Paper {
-                        v
-                    } else {
-                        sigmoid(v - centre)
-                    };
-                    count += 1;
+    // Border pixels (all pixels for DHD): neighbours clipped to the image, same order.
+    let paper_interior = h >= 3 && w >= 3 && kind == ScoreKind::Paper;
+    let mut border = |y: usize, x: usize| {
+        let centre = s[y * w + x];
+        let (mut sum, mut count) = (0.0, 0usize);
+        for dy in -1i64..=1 {
+            for dx in -1i64..=1 {
+                let (yy, xx) = (y as i64 + dy, x as i64 + dx);
+                if (dy == 0 && dx == 0) || yy < 0 || xx < 0 || yy >= h as i64 || xx >= w as i64 {
+                    continue;
                 }
+                let v = s[yy as usize * w + xx as usize];
+                sum += if kind == ScoreKind::Paper {
+                    v
+                } else {
+                    sigmoid(v - centre)
+                };
+                count += 1;
             }
-            out[y * w + x] = match (kind, count > 0) {
-                (_, false) => 0.0,
-                (ScoreKind::Paper, true) => sum / count as f64 - centre,
-                _ => sum / count as f64,
-            };
+        }
+        out[y * w + x] = match (kind, count > 0) {
+            (_, false) => 0.0,
+            (ScoreKind::Paper, true) => sum / count as f64 - centre,
+            _ => sum / count as f64,
+        };
+    };
+    for y in 0..h {
+        if paper_interior && y > 0 && y + 1 < h {
+            border(y, 0);
+            border(y, w - 1);
+        } else {
+            for x in 0..w {
+                border(y, x);
+            }
         }
     }
     out
