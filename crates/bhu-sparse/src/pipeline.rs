@@ -71,27 +71,36 @@ pub fn transmit(
 /// The received image Ĩ (dequantised values at received pixels, zeros elsewhere) and its mask.
 pub fn received_image(packet: &Packet) -> (Image, Vec<u8>) {
     let mut img = Image::zeros(1, 1, 1);
-    let mask = fill_received(packet, &mut img);
+    let mut mask = Vec::new();
+    fill_received(packet, &mut img, &mut mask, true);
     (img, mask)
 }
 
-/// Writes Ĩ into `img` (reshaped and cleared) and returns the mask.
-fn fill_received(packet: &Packet, img: &mut Image) -> Vec<u8> {
+/// Writes the received values into `img` (reshaped; cleared first if `clear`) and the mask into
+/// `mask`. Without `clear`, unreceived pixels keep stale values: fine for the reconstruction, which
+/// reads values only through the mask.
+fn fill_received(packet: &Packet, img: &mut Image, mask: &mut Vec<u8>, clear: bool) {
     let h = &packet.header;
     let (c, height, width) = (h.channels as usize, h.height as usize, h.width as usize);
     let n = height * width;
     img.channels = c;
     img.height = height;
     img.width = width;
-    img.data.clear();
+    if clear {
+        img.data.clear();
+    }
     img.data.resize(c * n, 0.0);
+    mask.clear();
+    mask.resize(n, 0);
+    for &p in &packet.indices {
+        mask[p as usize] = 1;
+    }
     let bits = h.bits;
     for (k, &p) in packet.indices.iter().enumerate() {
         for ch in 0..c {
             img.data[ch * n + p as usize] = packet::dequantize(packet.values[k * c + ch], bits);
         }
     }
-    packet.mask()
 }
 
 /// Decodes a packet and reconstructs the full image.
@@ -106,6 +115,7 @@ pub fn receive(bytes: &[u8], recon: &ReconParams) -> Result<(Image, Packet), Spa
 pub struct Receiver {
     recon: Reconstructor,
     sparse: Image,
+    mask: Vec<u8>,
     image: Image,
 }
 
@@ -114,6 +124,7 @@ impl Receiver {
         Self {
             recon: Reconstructor::new(params),
             sparse: Image::zeros(1, 1, 1),
+            mask: Vec::new(),
             image: Image::zeros(1, 1, 1),
         }
     }
@@ -121,8 +132,9 @@ impl Receiver {
     /// Decodes a packet and reconstructs the full image into the receiver's frame buffer.
     pub fn receive(&mut self, bytes: &[u8]) -> Result<(&Image, Packet), SparseError> {
         let packet = packet::decode(bytes)?;
-        let mask = fill_received(&packet, &mut self.sparse);
-        self.recon.run_into(&self.sparse, &mask, &mut self.image)?;
+        fill_received(&packet, &mut self.sparse, &mut self.mask, false);
+        self.recon
+            .run_into(&self.sparse, &self.mask, &mut self.image)?;
         Ok((&self.image, packet))
     }
 }
