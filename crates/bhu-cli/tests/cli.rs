@@ -7,19 +7,9 @@ use serde_json::Value;
 use std::path::{Path, PathBuf};
 
 mod common;
-use common::{fails, ok, ok_json};
+use common::{assert_close, f64_of, fails, listing, npy_bytes, ok, ok_json, tmp, write};
 
 // ------------------------------------------------------------------------------------------ helpers
-
-/// Sorted names of the entries of `dir`.
-fn listing(dir: &Path) -> Vec<String> {
-    let mut v: Vec<String> = std::fs::read_dir(dir)
-        .unwrap()
-        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
-        .collect();
-    v.sort();
-    v
-}
 
 /// Asserts that running `args` fails cleanly (as [`fails`]) and leaves `dir` exactly as it was.
 fn fails_leaving_nothing(args: &[&str], dir: &Path, words: &[&str]) -> String {
@@ -33,34 +23,12 @@ fn fails_leaving_nothing(args: &[&str], dir: &Path, words: &[&str]) -> String {
     stderr
 }
 
-fn tmp() -> tempfile::TempDir {
-    tempfile::tempdir().unwrap()
-}
-
-fn write(dir: &Path, name: &str, content: impl AsRef<[u8]>) -> PathBuf {
-    let p = dir.join(name);
-    std::fs::write(&p, content).unwrap();
-    p
-}
-
-fn f64_of(v: &Value) -> f64 {
-    v.as_f64().unwrap_or_else(|| panic!("{v} is not a number"))
-}
-
 fn f64s(v: &Value) -> Vec<f64> {
     v.as_array()
         .unwrap_or_else(|| panic!("{v} is not an array"))
         .iter()
         .map(f64_of)
         .collect()
-}
-
-fn close(a: f64, b: f64, rel: f64) -> bool {
-    (a - b).abs() <= rel * a.abs().max(b.abs()).max(1e-300)
-}
-
-fn assert_close(a: f64, b: f64, rel: f64, what: &str) {
-    assert!(close(a, b, rel), "{what}: {a} vs {b} (rel tol {rel})");
 }
 
 /// A small link configuration: 6 subcarriers × 2 symbols, the default 4 UAVs and arrays.
@@ -141,33 +109,6 @@ fn npy_c16(bytes: &[u8]) -> (Vec<usize>, Vec<(f64, f64)>) {
         })
         .collect();
     (h.shape, vals)
-}
-
-/// A minimal `.npy` (version 1.0) writer for test inputs: `descr` such as '<c16' or '<f8', and the
-/// raw little-endian body.
-fn npy_bytes(descr: &str, shape: &[usize], body: &[u8]) -> Vec<u8> {
-    let shape_text = match shape.len() {
-        1 => format!("({},)", shape[0]),
-        _ => format!(
-            "({})",
-            shape
-                .iter()
-                .map(|d| d.to_string())
-                .collect::<Vec<_>>()
-                .join(", ")
-        ),
-    };
-    let mut header =
-        format!("{{'descr': '{descr}', 'fortran_order': False, 'shape': {shape_text}, }}");
-    while (10 + header.len() + 1) % 64 != 0 {
-        header.push(' ');
-    }
-    header.push('\n');
-    let mut out = b"\x93NUMPY\x01\x00".to_vec();
-    out.extend_from_slice(&(header.len() as u16).to_le_bytes());
-    out.extend_from_slice(header.as_bytes());
-    out.extend_from_slice(body);
-    out
 }
 
 fn c16_body(values: &[(f64, f64)]) -> Vec<u8> {

@@ -11,19 +11,9 @@ use serde_json::Value;
 use std::path::{Path, PathBuf};
 
 mod common;
-use common::{fails, ok, ok_json, text};
+use common::{assert_close, f64_of, fails, listing, npy_bytes, ok, ok_json, text, tmp, write};
 
 // ------------------------------------------------------------------------------------------ helpers
-
-/// Sorted names of the entries of `dir`.
-fn listing(dir: &Path) -> Vec<String> {
-    let mut v: Vec<String> = std::fs::read_dir(dir)
-        .unwrap()
-        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
-        .collect();
-    v.sort();
-    v
-}
 
 /// Asserts that `args` fails cleanly, leaves the working directory `dir` as it was and does not
 /// create `out`.
@@ -43,35 +33,13 @@ fn fails_creating_nothing(args: &[&str], dir: &Path, out: &Path, words: &[&str])
     stderr
 }
 
-fn tmp() -> tempfile::TempDir {
-    tempfile::tempdir().unwrap()
-}
-
-fn write(dir: &Path, name: &str, content: impl AsRef<[u8]>) -> PathBuf {
-    let p = dir.join(name);
-    std::fs::write(&p, content).unwrap();
-    p
-}
-
 fn s(p: &Path) -> &str {
     p.to_str().expect("UTF-8 temporary path")
-}
-
-fn f64_of(v: &Value) -> f64 {
-    v.as_f64().unwrap_or_else(|| panic!("{v} is not a number"))
 }
 
 fn u64_of(v: &Value) -> u64 {
     v.as_u64()
         .unwrap_or_else(|| panic!("{v} is not an unsigned integer"))
-}
-
-fn close(a: f64, b: f64, rel: f64) -> bool {
-    (a - b).abs() <= rel * a.abs().max(b.abs()).max(1e-300)
-}
-
-fn assert_close(a: f64, b: f64, rel: f64, what: &str) {
-    assert!(close(a, b, rel), "{what}: {a} vs {b} (rel tol {rel})");
 }
 
 /// Deterministic pseudo-random u64 stream (xorshift64).
@@ -327,32 +295,6 @@ fn parse_npy(bytes: &[u8]) -> (String, Vec<usize>, Vec<u8>) {
         .map(|s| s.parse().unwrap())
         .collect();
     (descr, shape, bytes[end..].to_vec())
-}
-
-/// A minimal `.npy` (version 1.0) writer: `descr` such as '<f8', and the raw body.
-fn npy_bytes(descr: &str, shape: &[usize], body: &[u8]) -> Vec<u8> {
-    let shape_text = match shape.len() {
-        1 => format!("({},)", shape[0]),
-        _ => format!(
-            "({})",
-            shape
-                .iter()
-                .map(|d| d.to_string())
-                .collect::<Vec<_>>()
-                .join(", ")
-        ),
-    };
-    let mut header =
-        format!("{{'descr': '{descr}', 'fortran_order': False, 'shape': {shape_text}, }}");
-    while (10 + header.len() + 1) % 64 != 0 {
-        header.push(' ');
-    }
-    header.push('\n');
-    let mut out = b"\x93NUMPY\x01\x00".to_vec();
-    out.extend_from_slice(&(header.len() as u16).to_le_bytes());
-    out.extend_from_slice(header.as_bytes());
-    out.extend_from_slice(body);
-    out
 }
 
 fn write_f8(dir: &Path, name: &str, shape: &[usize], values: &[f64]) -> PathBuf {
