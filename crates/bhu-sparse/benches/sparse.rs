@@ -6,7 +6,7 @@
 use bhu_sparse::image::Image;
 use bhu_sparse::importance::ImportanceMap;
 use bhu_sparse::packet;
-use bhu_sparse::pipeline::{received_image, transmit, Receiver, SparsifyParams};
+use bhu_sparse::pipeline::{received_image, Receiver, SparsifyParams, Transmitter};
 use bhu_sparse::recon::{ReconParams, Reconstructor};
 use bhu_sparse::score::{scores, ScoreKind};
 use bhu_sparse::select::select_top_k;
@@ -38,10 +38,11 @@ fn bench(c: &mut Criterion) {
             .measurement_time(Duration::from_secs(3))
             .throughput(Throughput::Elements(1));
         let mut receiver = Receiver::new(recon);
+        let mut transmitter = Transmitter::new(params);
         g.bench_function("whole_path_kappa0.25", |b| {
             b.iter(|| {
-                let tx = transmit(black_box(&img), &importance, &params).unwrap();
-                black_box(receiver.receive(&tx.packet).unwrap().0.data[0])
+                let packet = transmitter.transmit(black_box(&img), &importance).unwrap();
+                black_box(receiver.receive(&packet).unwrap().0.data[0])
             })
         });
         let s = scores(&importance, ScoreKind::Paper);

@@ -5,8 +5,8 @@ use crate::image::Image;
 use crate::importance::ImportanceMap;
 use crate::packet::{self, Packet};
 use crate::recon::{ReconParams, Reconstructor};
-use crate::score::{scores, ScoreKind};
-use crate::select::select_top_k;
+use crate::score::{scores_into, ScoreKind};
+use crate::select::select_top_k_into;
 use crate::SparseError;
 
 /// Sender-side parameters.
@@ -49,23 +49,64 @@ pub fn transmit(
     importance: &ImportanceMap,
     p: &SparsifyParams,
 ) -> Result<Transmission, SparseError> {
-    if importance.height != image.height || importance.width != image.width {
-        return Err(SparseError::Shape(format!(
-            "importance map is {}×{} (H×W) but the image is {}×{}",
-            importance.height, importance.width, image.height, image.width
-        )));
+    let mut tx = Transmitter::new(*p);
+    let packet = tx.transmit(image, importance)?;
+    Ok(Transmission {
+        indices: std::mem::take(&mut tx.indices),
+        packet,
+    })
+}
+
+/// The UAV's side for one stream of frames: keeps its score, key and index buffers.
+#[derive(Clone, Debug)]
+pub struct Transmitter {
+    pub params: SparsifyParams,
+    scores: Vec<f64>,
+    keys: Vec<u64>,
+    indices: Vec<u32>,
+}
+
+impl Transmitter {
+    pub fn new(params: SparsifyParams) -> Self {
+        Self {
+            params,
+            scores: Vec::new(),
+            keys: Vec::new(),
+            indices: Vec::new(),
+        }
     }
-    let s = scores(importance, p.score);
-    let indices = select_top_k(&s, p.kappa)?;
-    let packet = packet::encode(
-        p.uav_id,
-        p.frame_id,
-        image,
-        &indices,
-        p.kappa as f32,
-        p.bits,
-    )?;
-    Ok(Transmission { indices, packet })
+
+    /// Selected pixel indices of the last frame, ascending.
+    pub fn indices(&self) -> &[u32] {
+        &self.indices
+    }
+
+    /// Scores, selects and encodes one frame; returns the packet.
+    pub fn transmit(
+        &mut self,
+        image: &Image,
+        importance: &ImportanceMap,
+    ) -> Result<Vec<u8>, SparseError> {
+        let p = &self.params;
+        if importance.height != image.height || importance.width != image.width {
+            return Err(SparseError::Shape(format!(
+                "importance map is {}×{} (H×W) but the image is {}×{}",
+                importance.height, importance.width, image.height, image.width
+            )));
+        }
+        scores_into(importance, p.score, &mut self.scores);
+        select_top_k_into(&self.scores, p.kappa, &mut self.keys, &mut self.indices)?;
+        // κ in the header is informational; keep a tiny valid κ representable in f32.
+        let kappa_f32 = (p.kappa as f32).max(f32::MIN_POSITIVE);
+        packet::encode(
+            p.uav_id,
+            p.frame_id,
+            image,
+            &self.indices,
+            kappa_f32,
+            p.bits,
+        )
+    }
 }
 
 /// The received image Ĩ (dequantised values at received pixels, zeros elsewhere) and its mask.

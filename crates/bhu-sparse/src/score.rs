@@ -44,29 +44,37 @@ fn sigmoid(z: f64) -> f64 {
 
 /// Scores of every pixel, row-major `[H][W]`.
 pub fn scores(map: &ImportanceMap, kind: ScoreKind) -> Vec<f64> {
+    let mut out = Vec::new();
+    scores_into(map, kind, &mut out);
+    out
+}
+
+/// Like [`scores`], into a reusable buffer (resized to H·W; every entry is written).
+pub fn scores_into(map: &ImportanceMap, kind: ScoreKind, out: &mut Vec<f64>) {
+    out.resize(map.height * map.width, 0.0);
     #[cfg(target_arch = "x86_64")]
     {
         if std::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU supports AVX2 (checked above).
-            return unsafe { scores_avx2(map, kind) };
+            return unsafe { scores_avx2(map, kind, out) };
         }
     }
-    scores_impl(map, kind)
+    scores_impl(map, kind, out)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn scores_avx2(map: &ImportanceMap, kind: ScoreKind) -> Vec<f64> {
-    scores_impl(map, kind)
+unsafe fn scores_avx2(map: &ImportanceMap, kind: ScoreKind, out: &mut [f64]) {
+    scores_impl(map, kind, out)
 }
 
 #[inline(always)]
-fn scores_impl(map: &ImportanceMap, kind: ScoreKind) -> Vec<f64> {
+fn scores_impl(map: &ImportanceMap, kind: ScoreKind, out: &mut [f64]) {
     let (h, w, s) = (map.height, map.width, &map.data);
     if kind == ScoreKind::Raw {
-        return s.clone();
+        out.copy_from_slice(s);
+        return;
     }
-    let mut out = vec![0.0; h * w];
     // Interior rows, vectorised over x: neighbours summed from 0.0 in row-major order, as the
     // reference does (the order fixes the rounding, and 0.0 + v fixes the sign of zero).
     if h >= 3 && w >= 3 && kind == ScoreKind::Paper {
@@ -120,7 +128,6 @@ fn scores_impl(map: &ImportanceMap, kind: ScoreKind) -> Vec<f64> {
             }
         }
     }
-    out
 }
 
 #[cfg(test)]

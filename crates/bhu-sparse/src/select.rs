@@ -31,6 +31,18 @@ fn descending_key(v: f64) -> u64 {
 /// The n-th largest score t is found by quickselect on order-preserving integer keys; then one
 /// pass in index order takes every score above t and the first ties equal to t.
 pub fn select_top_k(scores: &[f64], kappa: f64) -> Result<Vec<u32>, SparseError> {
+    let (mut keys, mut out) = (Vec::new(), Vec::new());
+    select_top_k_into(scores, kappa, &mut keys, &mut out)?;
+    Ok(out)
+}
+
+/// Like [`select_top_k`], with reusable buffers: `keys` is scratch, `out` receives the indices.
+pub fn select_top_k_into(
+    scores: &[f64],
+    kappa: f64,
+    keys: &mut Vec<u64>,
+    out: &mut Vec<u32>,
+) -> Result<(), SparseError> {
     if scores.is_empty() || scores.len() > u32::MAX as usize {
         return Err(SparseError::Shape(format!(
             "cannot select from {} scores",
@@ -38,7 +50,7 @@ pub fn select_top_k(scores: &[f64], kappa: f64) -> Result<Vec<u32>, SparseError>
         )));
     }
     let n = selection_count(kappa, scores.len())?;
-    let mut keys: Vec<u64> = Vec::with_capacity(scores.len());
+    keys.clear();
     let mut nan = false;
     for &v in scores {
         nan |= v.is_nan();
@@ -50,19 +62,21 @@ pub fn select_top_k(scores: &[f64], kappa: f64) -> Result<Vec<u32>, SparseError>
             "score of pixel {p} is NaN"
         )));
     }
+    out.clear();
     if n == scores.len() {
-        return Ok((0..scores.len() as u32).collect());
+        out.extend(0..scores.len() as u32);
+        return Ok(());
     }
     let threshold = *keys.select_nth_unstable(n - 1).1;
     // Branch-free gather of the keys above the threshold (ascending index order). At most n − 1
     // keys lie strictly above the n-th, so every write lands inside the buffer.
-    let mut above = vec![0u32; n];
+    out.resize(n, 0);
     let mut len = 0;
     for (p, &v) in scores.iter().enumerate() {
-        above[len] = p as u32;
+        out[len] = p as u32;
         len += (descending_key(v) < threshold) as usize;
     }
-    above.truncate(len);
+    out.truncate(len);
     // The first ties at the threshold fill the rest, merged in index order.
     let ties: Vec<u32> = scores
         .iter()
@@ -72,9 +86,10 @@ pub fn select_top_k(scores: &[f64], kappa: f64) -> Result<Vec<u32>, SparseError>
         .map(|(p, _)| p as u32)
         .collect();
     if ties.is_empty() {
-        return Ok(above);
+        return Ok(());
     }
-    let mut out = Vec::with_capacity(n);
+    let above = std::mem::take(out);
+    out.reserve(n);
     let (mut i, mut j) = (0, 0);
     while i < above.len() || j < ties.len() {
         if j == ties.len() || (i < above.len() && above[i] < ties[j]) {
@@ -85,7 +100,7 @@ pub fn select_top_k(scores: &[f64], kappa: f64) -> Result<Vec<u32>, SparseError>
             j += 1;
         }
     }
-    Ok(out)
+    Ok(())
 }
 
 /// 0/1 mask (`[H][W]`, 1 = selected) of a sorted index set.
