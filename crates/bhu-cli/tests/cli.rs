@@ -7,7 +7,9 @@ use serde_json::Value;
 use std::path::{Path, PathBuf};
 
 mod common;
-use common::{assert_close, f64_of, fails, listing, npy_bytes, ok, ok_json, tmp, write};
+use common::{
+    assert_close, f64_of, fails, listing, npy_bytes, ok, ok_json, parse_npy_header, tmp, write,
+};
 
 // ------------------------------------------------------------------------------------------ helpers
 
@@ -38,58 +40,6 @@ const SMALL_TWO_UAVS: &str = "subcarriers = 6\nsymbols = 2\n\
     uav_positions_m = [[-25.0, -25.0, 50.0], [25.0, 25.0, 50.0]]\n";
 
 // ------------------------------------------------------------------------------------- .npy helpers
-
-/// A parsed `.npy` header, read independently of bhu-npy.
-#[derive(Debug)]
-struct NpyHeader {
-    descr: String,
-    fortran: bool,
-    shape: Vec<usize>,
-    data_offset: usize,
-}
-
-fn parse_npy_header(bytes: &[u8]) -> NpyHeader {
-    assert!(bytes.len() >= 10, "file too short for a .npy header");
-    assert_eq!(&bytes[..6], b"\x93NUMPY", "bad magic");
-    let (len, start) = match bytes[6] {
-        1 => (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10),
-        2 | 3 => (
-            u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize,
-            12,
-        ),
-        v => panic!("unknown .npy version {v}"),
-    };
-    let end = start + len;
-    assert_eq!(
-        end % 64,
-        0,
-        "data must start 64-byte aligned (NumPy convention)"
-    );
-    let header = std::str::from_utf8(&bytes[start..end]).expect("ASCII header");
-    assert!(header.ends_with('\n'), "header must end with a newline");
-    let after = |key: &str| -> &str {
-        let p = header
-            .find(&format!("'{key}':"))
-            .unwrap_or_else(|| panic!("no {key} in {header}"));
-        header[p + key.len() + 3..].trim_start()
-    };
-    let descr_text = after("descr");
-    let descr = descr_text[1..descr_text[1..].find('\'').unwrap() + 1].to_string();
-    let fortran = after("fortran_order").starts_with("True");
-    let shape_text = after("shape");
-    let shape = shape_text[1..shape_text.find(')').unwrap()]
-        .split(',')
-        .map(str::trim)
-        .filter(|s| !s.is_empty())
-        .map(|s| s.parse().unwrap())
-        .collect();
-    NpyHeader {
-        descr,
-        fortran,
-        shape,
-        data_offset: end,
-    }
-}
 
 /// Complex128 values of a `<c16` file, as (re, im) pairs.
 fn npy_c16(bytes: &[u8]) -> (Vec<usize>, Vec<(f64, f64)>) {

@@ -11,7 +11,10 @@ use serde_json::Value;
 use std::path::{Path, PathBuf};
 
 mod common;
-use common::{assert_close, f64_of, fails, listing, npy_bytes, ok, ok_json, text, tmp, write};
+use common::{
+    assert_close, f64_of, fails, listing, npy_bytes, ok, ok_json, parse_npy_header, text, tmp,
+    write,
+};
 
 // ------------------------------------------------------------------------------------------ helpers
 
@@ -259,42 +262,11 @@ fn jpeg_rgb_flat() -> Vec<u8> {
 
 // ------------------------------------------------------------------------------------------- .npy
 
-/// A parsed `.npy` file, read independently of bhu-npy: (descr, shape, body).
+/// A parsed `.npy` file, read independently of bhu-npy: (descr, shape, body); C order required.
 fn parse_npy(bytes: &[u8]) -> (String, Vec<usize>, Vec<u8>) {
-    assert!(bytes.len() >= 10, "file too short for a .npy header");
-    assert_eq!(&bytes[..6], b"\x93NUMPY", "bad magic");
-    let (len, start) = match bytes[6] {
-        1 => (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10),
-        2 | 3 => (
-            u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize,
-            12,
-        ),
-        v => panic!("unknown .npy version {v}"),
-    };
-    let end = start + len;
-    assert_eq!(end % 64, 0, "data must start 64-byte aligned");
-    let header = std::str::from_utf8(&bytes[start..end]).expect("ASCII header");
-    assert!(header.ends_with('\n'), "header must end with a newline");
-    let after = |key: &str| -> &str {
-        let p = header
-            .find(&format!("'{key}':"))
-            .unwrap_or_else(|| panic!("no {key} in {header}"));
-        header[p + key.len() + 3..].trim_start()
-    };
-    let descr_text = after("descr");
-    let descr = descr_text[1..descr_text[1..].find('\'').unwrap() + 1].to_string();
-    assert!(
-        after("fortran_order").starts_with("False"),
-        "C order expected: {header}"
-    );
-    let shape_text = after("shape");
-    let shape = shape_text[1..shape_text.find(')').unwrap()]
-        .split(',')
-        .map(str::trim)
-        .filter(|s| !s.is_empty())
-        .map(|s| s.parse().unwrap())
-        .collect();
-    (descr, shape, bytes[end..].to_vec())
+    let h = parse_npy_header(bytes);
+    assert!(!h.fortran, "C order expected");
+    (h.descr, h.shape, bytes[h.data_offset..].to_vec())
 }
 
 fn write_f8(dir: &Path, name: &str, shape: &[usize], values: &[f64]) -> PathBuf {

@@ -132,3 +132,55 @@ pub fn npy_bytes(descr: &str, shape: &[usize], body: &[u8]) -> Vec<u8> {
     out.extend_from_slice(body);
     out
 }
+
+/// A parsed `.npy` header, read independently of bhu-npy.
+#[derive(Debug)]
+pub struct NpyHeader {
+    pub descr: String,
+    pub fortran: bool,
+    pub shape: Vec<usize>,
+    pub data_offset: usize,
+}
+
+pub fn parse_npy_header(bytes: &[u8]) -> NpyHeader {
+    assert!(bytes.len() >= 10, "file too short for a .npy header");
+    assert_eq!(&bytes[..6], b"\x93NUMPY", "bad magic");
+    let (len, start) = match bytes[6] {
+        1 => (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10),
+        2 | 3 => (
+            u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize,
+            12,
+        ),
+        v => panic!("unknown .npy version {v}"),
+    };
+    let end = start + len;
+    assert_eq!(
+        end % 64,
+        0,
+        "data must start 64-byte aligned (NumPy convention)"
+    );
+    let header = std::str::from_utf8(&bytes[start..end]).expect("ASCII header");
+    assert!(header.ends_with('\n'), "header must end with a newline");
+    let after = |key: &str| -> &str {
+        let p = header
+            .find(&format!("'{key}':"))
+            .unwrap_or_else(|| panic!("no {key} in {header}"));
+        header[p + key.len() + 3..].trim_start()
+    };
+    let descr_text = after("descr");
+    let descr = descr_text[1..descr_text[1..].find('\'').unwrap() + 1].to_string();
+    let fortran = after("fortran_order").starts_with("True");
+    let shape_text = after("shape");
+    let shape = shape_text[1..shape_text.find(')').unwrap()]
+        .split(',')
+        .map(str::trim)
+        .filter(|s| !s.is_empty())
+        .map(|s| s.parse().unwrap())
+        .collect();
+    NpyHeader {
+        descr,
+        fortran,
+        shape,
+        data_offset: end,
+    }
+}
