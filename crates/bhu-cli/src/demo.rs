@@ -1,8 +1,8 @@
-//! `bhu demo`: the end-to-end demonstration on built-in defaults. Each issue adds its stage here;
-//! today it is the link layer.
+//! `bhu demo`: the end-to-end demonstration on built-in defaults. Each issue adds its stage here:
+//! a synthetic scene set, the link layer, then Top-K sparsification of the rendered UAV images.
 
 use crate::link::{simulate, ObjectiveName, SimulateArgs, DEFAULT_BITS_PER_UAV};
-use anyhow::Result;
+use anyhow::{Context, Result};
 use clap::Args;
 use std::path::PathBuf;
 
@@ -20,6 +20,7 @@ pub struct DemoArgs {
 }
 
 pub fn run(a: &DemoArgs) -> Result<()> {
+    let dataset = scene_stage(a)?;
     println!("bhu demo — link layer: 4 UAVs at 50 m, one 25 m BS 200 m away, TR 38.901 UMa-AV with TR 36.777 aerial extensions,");
     println!("3.5 GHz, 72 × 15 kHz subcarriers × 14 symbols, UAV 2×1 dual-pol (4 ports), BS 2×2 dual-pol (8 elements),");
     println!(
@@ -85,12 +86,51 @@ pub fn run(a: &DemoArgs) -> Result<()> {
         s.elapsed_s,
         link_dir.display()
     );
-    sparse_stage(a, &s)
+    sparse_stage(a, &s, &dataset)
+}
+
+/// Stage 1: a small synthetic scene set (one scene, 4 UAVs at 50 m, 1600×900, at least 7 key
+/// frames so that one full BEV sequence exists), its summary, one picture and one BEV target set.
+fn scene_stage(a: &DemoArgs) -> Result<PathBuf> {
+    let dir = a.out.join("scene");
+    let samples = a.frames.max(7);
+    println!("bhu demo — scenes: 1 procedural traffic scene, {samples} key frames at 2 Hz, 4 UAVs at 50 m, 1600×900 images (nuScenes format)");
+    let stats = crate::scene::generate(&crate::scene::GenerateArgs {
+        scenes: 1,
+        samples_per_scene: samples,
+        out: dir.join("dataset"),
+        resolution: "1600x900".into(),
+        seed: a.seed,
+        uavs: 4,
+        jpeg_quality: 90,
+        json: false,
+    })?;
+    let ds = bhu_scene::nuscenes::Dataset::open(&stats.root)?;
+    let present = ds.scenes()[0].samples[2].clone();
+    crate::scene::show_sample(
+        &ds,
+        &present,
+        bhu_scene::targets::BevGrid::LONG,
+        &dir.join("show.png"),
+    )?;
+    let t =
+        bhu_scene::targets::targets_for_sample(&ds, &present, bhu_scene::targets::BevGrid::LONG)?;
+    t.write_npy(&dir.join("targets"))?;
+    println!(
+        "Wrote {}/{{dataset/, show.png, targets/*.npy}}: sequence around sample 3, {} instance ids over t−1 … t+4\n",
+        dir.display(),
+        t.num_instances
+    );
+    Ok(stats.root)
 }
 
 /// Stage 2: every UAV image is sparsified (gradient importance, paper score, κ = 0.25, 8 bit),
 /// packed, sent at the throughput the link stage gave that UAV, decoded and reconstructed.
-fn sparse_stage(a: &DemoArgs, s: &crate::link::SimulationSummary) -> Result<()> {
+fn sparse_stage(
+    a: &DemoArgs,
+    s: &crate::link::SimulationSummary,
+    dataset: &std::path::Path,
+) -> Result<()> {
     use bhu_sparse::cost::paper_bits;
     use bhu_sparse::importance::ImportanceMap;
     use bhu_sparse::pipeline::{receive, received_image, transmit, SparsifyParams};
@@ -98,8 +138,11 @@ fn sparse_stage(a: &DemoArgs, s: &crate::link::SimulationSummary) -> Result<()> 
     let (width, height, kappa) = (480, 224, 0.25);
     let dir = a.out.join("sparse");
     crate::output::ensure_dir(&dir)?;
+    let ds = bhu_scene::nuscenes::Dataset::open(dataset)?;
+    let scene_samples = &ds.scenes()[0].samples;
+    let preprocess = bhu_scene::nuscenes::Preprocess::air_co_pred();
     println!(
-        "\nTop-K sparsification: {width}×{height} RGB test cards (procedural traffic scenes until the scene renderer lands),"
+        "\nTop-K sparsification: the rendered UAV images, resized ×0.3 and cropped to {width}×{height} RGB (PowerBEV preprocessing),"
     );
     println!("gradient importance, paper score, κ = {kappa}, 8 bit, masked Gaussian reconstruction (σ = 1).");
     println!(
@@ -116,7 +159,14 @@ fn sparse_stage(a: &DemoArgs, s: &crate::link::SimulationSummary) -> Result<()> 
     for (f, (_, policies, _)) in s.frames.iter().enumerate() {
         let joint = &policies[0];
         for (u, rate) in joint.rates.iter().enumerate() {
-            let card = crate::testcard::traffic_card(width, height, a.seed, u, f);
+            let sample = ds.sample(&scene_samples[f % scene_samples.len()])?;
+            let path = ds.path_of(&sample.cameras[u % sample.cameras.len()].filename);
+            let full = image::open(&path)
+                .with_context(|| format!("reading {}", path.display()))?
+                .to_rgb8();
+            let small = preprocess.apply_image(&full);
+            let card =
+                bhu_sparse::image::Image::from_interleaved_u8(3, height, width, small.as_raw())?;
             let importance = ImportanceMap::gradient(&card);
             let params = SparsifyParams {
                 kappa,

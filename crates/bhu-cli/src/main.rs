@@ -2,10 +2,11 @@
 
 mod demo;
 mod link;
+mod metrics;
 mod output;
 mod plot;
+mod scene;
 mod sparsify;
-mod testcard;
 
 use clap::{Parser, Subcommand};
 
@@ -38,6 +39,13 @@ enum Command {
     Link(link::LinkCommand),
     /// Top-K visual sparsification: importance scores, exact selection, packets, reconstruction.
     Sparsify(sparsify::SparsifyArgs),
+    /// Vehicle IoU and temporally consistent panoptic quality (PQ, SQ, RQ; FIERY's definitions) of
+    /// predicted instance maps against ground truth.
+    Metrics(metrics::MetricsArgs),
+    /// Synthetic multi-UAV traffic scenes and Air-Co-Pred (nuScenes-format) datasets: generate,
+    /// inspect, draw, and export BEV ground truth.
+    #[command(subcommand)]
+    Scene(scene::SceneCommand),
 }
 
 fn main() -> ExitCode {
@@ -46,6 +54,8 @@ fn main() -> ExitCode {
         Command::Demo(args) => demo::run(&args),
         Command::Link(cmd) => link::run(cmd),
         Command::Sparsify(args) => sparsify::run(&args),
+        Command::Metrics(args) => metrics::run(&args),
+        Command::Scene(cmd) => scene::run(cmd),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,0 +1,881 @@
+//! [`Dataset`]: loads and validates a nuScenes-format dataset (bhu's own or the real
+//! Air-Co-Pred / nuScenes tables) and gives scenes, samples, cameras, annotations, splits and
+//! PowerBEV-style sequences.
+//!
+//! Loading reads the 13 tables that the devkit's `NuScenes` class reads (extra fields and extra
+//! tables are ignored), then checks:
+//! - every token is unique within its table ([`DatasetError::DuplicateToken`]);
+//! - every foreign key resolves ([`DatasetError::DanglingToken`] names the table, the referencing
+//!   record's token, the field and the missing token; empty strings are nuScenes' "none" where the
+//!   schema allows them: `prev`, `next`, `visibility_token`);
+//! - every scene's `first_sample_token` / `next` chain covers exactly that scene's samples and ends
+//!   at `last_sample_token` ([`DatasetError::BrokenChain`]);
+//! - every sample has exactly one key-frame sample_data of each camera channel of the dataset and
+//!   of `LIDAR_TOP` ([`DatasetError::MissingChannel`]); sweeps (`is_key_frame` false) are skipped;
+//! - every camera's `camera_intrinsic` is a pinhole matrix, and every log is listed by a map
+//!   (the devkit's `log_to_map`) ([`DatasetError::InvalidRecord`]).
+//!
+//! Scenes are kept in name order (byte order of the names, `scene-0001` < `scene-0002`), samples in
+//! chain (time) order.
+
+use std::collections::{BTreeMap, HashMap, HashSet};
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use super::tables::{json_error, *};
+use super::{natural_cmp, DatasetError, LIDAR_CHANNEL, SPLITS_FILE};
+use crate::geometry::{quat_yaw, Intrinsics, Mat3, Pose};
+
+/// One scene, samples in time order.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SceneView {
+    /// `scene.token`.
+    pub token: String,
+    /// `scene.name`.
+    pub name: String,
+    /// `scene.description`.
+    pub description: String,
+    /// `log.location` of the scene's log.
+    pub location: String,
+    /// Sample tokens, in `first_sample_token` / `next` order.
+    pub samples: Vec<String>,
+}
+
+/// One camera key frame of a sample.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CameraView {
+    /// Channel (`UAV_1`, `CAM_FRONT`).
+    pub channel: String,
+    /// `sample_data.token`.
+    pub sample_data_token: String,
+    /// Image path relative to the dataset root.
+    pub filename: String,
+    /// Image width, pixels (`sample_data.width`).
+    pub width: u32,
+    /// Image height, pixels (`sample_data.height`).
+    pub height: u32,
+    /// `sample_data.timestamp`, µs.
+    pub timestamp_us: u64,
+    /// Pinhole intrinsics from `calibrated_sensor.camera_intrinsic`, pixels of the original image.
+    pub intrinsics: Intrinsics,
+    /// Camera → body (`calibrated_sensor` translation / rotation).
+    pub sensor_to_body: Pose,
+    /// Body → world (this sample_data's `ego_pose`).
+    pub body_to_world: Pose,
+}
+
+impl CameraView {
+    /// Camera → world = body_to_world ∘ sensor_to_body.
+    pub fn sensor_to_world(&self) -> Pose {
+        self.body_to_world.compose(&self.sensor_to_body)
+    }
+}
+
+/// One annotated 3D box, in world coordinates.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AnnotationView {
+    /// `sample_annotation.token`.
+    pub token: String,
+    /// `instance_token`.
+    pub instance_token: String,
+    /// Category name of the instance (`vehicle.car`).
+    pub category_name: String,
+    /// Box centre, metres (world).
+    pub translation: [f64; 3],
+    /// Box size `[width, length, height]`, metres.
+    pub size: [f64; 3],
+    /// Box rotation, quaternion `[w, x, y, z]` (world).
+    pub rotation: [f64; 4],
+    /// nuScenes visibility level 1 … 4 (0–40 %, 40–60 %, 60–80 %, 80–100 % visible); 0 when the
+    /// box has no visibility annotation.
+    pub visibility_level: u8,
+    /// Attribute names (`vehicle.moving`).
+    pub attribute_names: Vec<String>,
+}
+
+impl AnnotationView {
+    /// Heading (rad, about +z) of the box.
+    pub fn yaw(&self) -> f64 {
+        quat_yaw(self.rotation)
+    }
+}
+
+/// One key frame with its camera frames and boxes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SampleView {
+    /// `sample.token`.
+    pub token: String,
+    /// Name of the scene.
+    pub scene_name: String,
+    /// Position of the sample in its scene (0-based).
+    pub index: usize,
+    /// `sample.timestamp`, µs.
+    pub timestamp_us: u64,
+    /// Ego pose of the sample's `LIDAR_TOP` key frame (lidar body → world, full rotation as
+    /// stored). The BEV frame keeps only its yaw: see [`SampleView::bev_to_world`].
+    pub lidar_pose: Pose,
+    /// One entry per camera channel of the dataset, in [`Dataset::camera_channels`] order.
+    pub cameras: Vec<CameraView>,
+    /// The sample's boxes, in `sample_annotation` table order.
+    pub annotations: Vec<AnnotationView>,
+}
+
+impl SampleView {
+    /// The camera of a channel.
+    pub fn camera(&self, channel: &str) -> Option<&CameraView> {
+        self.cameras.iter().find(|c| c.channel == channel)
+    }
+
+    /// BEV frame → world: the lidar ego pose with only its yaw kept (PowerBEV's "flat ego pose":
+    /// translation as stored, rotation `yaw_quat(quat_yaw(lidar rotation))`).
+    pub fn bev_to_world(&self) -> Pose {
+        super::preprocess::bev_to_world(&self.lidar_pose)
+    }
+}
+
+/// Which scenes a query covers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Split {
+    /// The training scenes.
+    Train,
+    /// The validation scenes.
+    Val,
+    /// Every scene.
+    All,
+}
+
+impl std::str::FromStr for Split {
+    type Err = DatasetError;
+    fn from_str(s: &str) -> Result<Split, DatasetError> {
+        match s {
+            "train" => Ok(Split::Train),
+            "val" => Ok(Split::Val),
+            "all" => Ok(Split::All),
+            _ => Err(DatasetError::Invalid(format!(
+                "unknown split {s:?} (train, val or all)"
+            ))),
+        }
+    }
+}
+
+/// Train / val scene names (`splits.json` at the dataset root).
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Splits {
+    /// Training scene names.
+    pub train: Vec<String>,
+    /// Validation scene names.
+    pub val: Vec<String>,
+}
+
+impl Splits {
+    /// The default rule: scene names sorted, the last ⌈15 %⌉ are val, the rest train
+    /// (Air-Co-Pred's 170 / 30 of 200 scenes).
+    pub fn default_for(names: &[String]) -> Splits {
+        let mut names = names.to_vec();
+        names.sort();
+        let n_val = (names.len() * 15).div_ceil(100);
+        let val = names.split_off(names.len() - n_val);
+        Splits { train: names, val }
+    }
+
+    /// Checks that every name is one of `scenes` and that no name is listed twice.
+    pub fn check(&self, scenes: &[String]) -> Result<(), DatasetError> {
+        let known: HashSet<&str> = scenes.iter().map(String::as_str).collect();
+        let mut seen = HashSet::new();
+        for (split, names) in [("train", &self.train), ("val", &self.val)] {
+            for n in names {
+                if !known.contains(n.as_str()) {
+                    return Err(DatasetError::Invalid(format!(
+                        "splits: {split} lists unknown scene {n}"
+                    )));
+                }
+                if !seen.insert(n.as_str()) {
+                    return Err(DatasetError::Invalid(format!(
+                        "splits: scene {n} is listed twice"
+                    )));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Whether a scene belongs to a split.
+    pub fn contains(&self, split: Split, scene: &str) -> bool {
+        match split {
+            Split::Train => self.train.iter().any(|n| n == scene),
+            Split::Val => self.val.iter().any(|n| n == scene),
+            Split::All => true,
+        }
+    }
+}
+
+/// `length` consecutive samples of one scene.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Sequence {
+    /// Scene name.
+    pub scene: String,
+    /// Index of the first sample in the scene.
+    pub start: usize,
+    /// Sample tokens, in time order.
+    pub samples: Vec<String>,
+}
+
+/// Counts for `bhu scene info`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DatasetSummary {
+    /// Dataset root.
+    pub root: String,
+    /// Version folder.
+    pub version: String,
+    /// Number of scenes.
+    pub scenes: usize,
+    /// Number of samples (key frames).
+    pub samples: usize,
+    /// Camera channels, in natural order.
+    pub cameras: Vec<String>,
+    /// Key-frame camera images (samples × cameras).
+    pub camera_images: usize,
+    /// Number of `sample_data` records (key frames and sweeps, all sensors).
+    pub sample_data: usize,
+    /// Number of annotated boxes.
+    pub boxes: usize,
+    /// Number of instances.
+    pub instances: usize,
+    /// Boxes per category name.
+    pub boxes_per_category: BTreeMap<String, usize>,
+    /// Boxes per visibility level (`"1"` … `"4"`; `"none"` for unannotated).
+    pub boxes_per_visibility: BTreeMap<String, usize>,
+    /// Training scenes.
+    pub train_scenes: usize,
+    /// Validation scenes.
+    pub val_scenes: usize,
+    /// Whether the splits come from `splits.json` (else: the default rule).
+    pub splits_from_file: bool,
+}
+
+/// A loaded, validated nuScenes-format dataset.
+#[derive(Debug, Clone)]
+pub struct Dataset {
+    root: PathBuf,
+    version: String,
+    tables: Tables,
+    camera_channels: Vec<String>,
+    scenes: Vec<SceneView>,
+    samples: Vec<SampleView>,
+    sample_index: HashMap<String, usize>,
+    splits: Splits,
+    splits_from_file: bool,
+}
+
+impl Dataset {
+    /// Opens `root`, finding the version folder: the subfolder holding `scene.json`
+    /// (`v1.0-trainval` preferred, then `v1.0-mini`, then the first in natural order).
+    pub fn open(root: &Path) -> Result<Dataset, DatasetError> {
+        let version = detect_version(root)?;
+        Dataset::open_version(root, &version)
+    }
+
+    /// Opens `root/<version>`.
+    pub fn open_version(root: &Path, version: &str) -> Result<Dataset, DatasetError> {
+        let dir = root.join(version);
+        if !dir.is_dir() {
+            return Err(DatasetError::MissingFile {
+                path: dir.display().to_string(),
+            });
+        }
+        let tables = Tables::load(&dir)?;
+        let built = build(&tables)?;
+        let names: Vec<String> = built.scenes.iter().map(|s| s.name.clone()).collect();
+        let split_path = root.join(SPLITS_FILE);
+        let (splits, splits_from_file) = if split_path.is_file() {
+            let bytes = std::fs::read(&split_path).map_err(|e| DatasetError::io(&split_path, e))?;
+            let s: Splits =
+                serde_json::from_slice(&bytes).map_err(|e| json_error(&split_path, &e))?;
+            s.check(&names)
+                .map_err(|e| DatasetError::Invalid(format!("{}: {e}", split_path.display())))?;
+            (s, true)
+        } else {
+            (Splits::default_for(&names), false)
+        };
+        let sample_index = built
+            .samples
+            .iter()
+            .enumerate()
+            .map(|(i, s)| (s.token.clone(), i))
+            .collect();
+        Ok(Dataset {
+            root: root.to_path_buf(),
+            version: version.to_string(),
+            tables,
+            camera_channels: built.camera_channels,
+            scenes: built.scenes,
+            samples: built.samples,
+            sample_index,
+            splits,
+            splits_from_file,
+        })
+    }
+
+    /// The dataset root.
+    pub fn root(&self) -> &Path {
+        &self.root
+    }
+
+    /// The version folder name.
+    pub fn version(&self) -> &str {
+        &self.version
+    }
+
+    /// The raw tables, as loaded.
+    pub fn tables(&self) -> &Tables {
+        &self.tables
+    }
+
+    /// Camera channels (sensors of modality `camera`), in natural order (`UAV_1`, `UAV_2`, …).
+    pub fn camera_channels(&self) -> &[String] {
+        &self.camera_channels
+    }
+
+    /// Scenes in name order.
+    pub fn scenes(&self) -> &[SceneView] {
+        &self.scenes
+    }
+
+    /// The scene of a name.
+    pub fn scene(&self, name: &str) -> Option<&SceneView> {
+        self.scenes.iter().find(|s| s.name == name)
+    }
+
+    /// All samples, in (scene name, time) order.
+    pub fn samples(&self) -> &[SampleView] {
+        &self.samples
+    }
+
+    /// The sample of a token ([`DatasetError::UnknownSample`] if none).
+    pub fn sample(&self, token: &str) -> Result<&SampleView, DatasetError> {
+        self.sample_index
+            .get(token)
+            .map(|&i| &self.samples[i])
+            .ok_or_else(|| DatasetError::UnknownSample {
+                token: token.to_string(),
+            })
+    }
+
+    /// Absolute path of a file named relative to the root (`sample_data.filename`).
+    pub fn path_of(&self, filename: &str) -> PathBuf {
+        self.root.join(filename)
+    }
+
+    /// The train / val splits: `splits.json` if present, else [`Splits::default_for`].
+    pub fn splits(&self) -> &Splits {
+        &self.splits
+    }
+
+    /// Whether [`splits`](Self::splits) came from `splits.json`.
+    pub fn splits_from_file(&self) -> bool {
+        self.splits_from_file
+    }
+
+    /// Every run of `length` consecutive samples within one scene of `split`, scenes in name
+    /// order, starts every `stride` samples (stride 1 = every start offset, as PowerBEV's
+    /// `get_indices`): a scene of n samples gives ⌊(n − length) / stride⌋ + 1 sequences when
+    /// n ≥ length, none otherwise. Air-Co-Pred: 40 samples, length 7 → 34 per scene.
+    pub fn sequences(
+        &self,
+        split: Split,
+        length: usize,
+        stride: usize,
+    ) -> Result<Vec<Sequence>, DatasetError> {
+        if length == 0 || stride == 0 {
+            return Err(DatasetError::Invalid(format!(
+                "sequences: length ({length}) and stride ({stride}) must be positive"
+            )));
+        }
+        let mut out = Vec::new();
+        for scene in &self.scenes {
+            if !self.splits.contains(split, &scene.name) || scene.samples.len() < length {
+                continue;
+            }
+            for start in (0..=scene.samples.len() - length).step_by(stride) {
+                out.push(Sequence {
+                    scene: scene.name.clone(),
+                    start,
+                    samples: scene.samples[start..start + length].to_vec(),
+                });
+            }
+        }
+        Ok(out)
+    }
+
+    /// Counts of scenes, samples, images, boxes per category and per visibility level.
+    pub fn summary(&self) -> DatasetSummary {
+        let mut per_cat = BTreeMap::new();
+        let mut per_vis = BTreeMap::new();
+        let mut boxes = 0;
+        for s in &self.samples {
+            for a in &s.annotations {
+                boxes += 1;
+                *per_cat.entry(a.category_name.clone()).or_insert(0) += 1;
+                let k = match a.visibility_level {
+                    0 => "none".to_string(),
+                    l => l.to_string(),
+                };
+                *per_vis.entry(k).or_insert(0) += 1;
+            }
+        }
+        DatasetSummary {
+            root: self.root.display().to_string(),
+            version: self.version.clone(),
+            scenes: self.scenes.len(),
+            samples: self.samples.len(),
+            cameras: self.camera_channels.clone(),
+            camera_images: self.samples.len() * self.camera_channels.len(),
+            sample_data: self.tables.sample_data.len(),
+            boxes,
+            instances: self.tables.instance.len(),
+            boxes_per_category: per_cat,
+            boxes_per_visibility: per_vis,
+            train_scenes: self.splits.train.len(),
+            val_scenes: self.splits.val.len(),
+            splits_from_file: self.splits_from_file,
+        }
+    }
+}
+
+fn detect_version(root: &Path) -> Result<String, DatasetError> {
+    let rd = std::fs::read_dir(root).map_err(|e| DatasetError::io(root, e))?;
+    let mut found: Vec<String> = Vec::new();
+    for entry in rd.flatten() {
+        let p = entry.path();
+        if p.join("scene.json").is_file() {
+            if let Some(n) = p.file_name().and_then(|n| n.to_str()) {
+                found.push(n.to_string());
+            }
+        }
+    }
+    for pref in ["v1.0-trainval", "v1.0-mini"] {
+        if found.iter().any(|f| f == pref) {
+            return Ok(pref.to_string());
+        }
+    }
+    found.sort_by(|a, b| natural_cmp(a, b));
+    found
+        .into_iter()
+        .next()
+        .ok_or_else(|| DatasetError::NoVersion {
+            root: root.display().to_string(),
+        })
+}
+
+struct Built {
+    camera_channels: Vec<String>,
+    scenes: Vec<SceneView>,
+    samples: Vec<SampleView>,
+}
+
+type Index<'a> = HashMap<&'a str, usize>;
+
+fn index<'a, T>(
+    table: &str,
+    rows: &'a [T],
+    tok: impl Fn(&'a T) -> &'a str,
+) -> Result<Index<'a>, DatasetError> {
+    let mut m = HashMap::with_capacity(rows.len());
+    for (i, r) in rows.iter().enumerate() {
+        let t = tok(r);
+        if m.insert(t, i).is_some() {
+            return Err(DatasetError::DuplicateToken {
+                table: table.into(),
+                token: t.into(),
+            });
+        }
+    }
+    Ok(m)
+}
+
+/// Checks a foreign key; `optional` keys may be empty.
+fn check_ref(
+    table: &str,
+    token: &str,
+    field: &str,
+    target: &str,
+    idx: &Index<'_>,
+    value: &str,
+    optional: bool,
+) -> Result<(), DatasetError> {
+    if (optional && value.is_empty()) || idx.contains_key(value) {
+        Ok(())
+    } else {
+        Err(DatasetError::DanglingToken {
+            table: table.into(),
+            token: token.into(),
+            field: field.into(),
+            target: target.into(),
+            missing: value.into(),
+        })
+    }
+}
+
+fn build(t: &Tables) -> Result<Built, DatasetError> {
+    let i_cat = index("category", &t.category, |r| &r.token)?;
+    let i_attr = index("attribute", &t.attribute, |r| &r.token)?;
+    let i_vis = index("visibility", &t.visibility, |r| &r.token)?;
+    let i_inst = index("instance", &t.instance, |r| &r.token)?;
+    let i_sensor = index("sensor", &t.sensor, |r| &r.token)?;
+    let i_cs = index("calibrated_sensor", &t.calibrated_sensor, |r| &r.token)?;
+    let i_ego = index("ego_pose", &t.ego_pose, |r| &r.token)?;
+    let i_log = index("log", &t.log, |r| &r.token)?;
+    let i_scene = index("scene", &t.scene, |r| &r.token)?;
+    let i_sample = index("sample", &t.sample, |r| &r.token)?;
+    let i_sd = index("sample_data", &t.sample_data, |r| &r.token)?;
+    let i_ann = index("sample_annotation", &t.sample_annotation, |r| &r.token)?;
+    index("map", &t.map, |r| &r.token)?;
+
+    // Foreign keys.
+    for r in &t.scene {
+        let c = |f, tg, i, v| check_ref("scene", &r.token, f, tg, i, v, false);
+        c("log_token", "log", &i_log, &r.log_token)?;
+        c(
+            "first_sample_token",
+            "sample",
+            &i_sample,
+            &r.first_sample_token,
+        )?;
+        c(
+            "last_sample_token",
+            "sample",
+            &i_sample,
+            &r.last_sample_token,
+        )?;
+    }
+    for r in &t.sample {
+        let c = |f, tg, i, v, o| check_ref("sample", &r.token, f, tg, i, v, o);
+        c("scene_token", "scene", &i_scene, &r.scene_token, false)?;
+        c("prev", "sample", &i_sample, &r.prev, true)?;
+        c("next", "sample", &i_sample, &r.next, true)?;
+    }
+    for r in &t.sample_data {
+        let c = |f, tg, i, v, o| check_ref("sample_data", &r.token, f, tg, i, v, o);
+        c("sample_token", "sample", &i_sample, &r.sample_token, false)?;
+        c(
+            "ego_pose_token",
+            "ego_pose",
+            &i_ego,
+            &r.ego_pose_token,
+            false,
+        )?;
+        c(
+            "calibrated_sensor_token",
+            "calibrated_sensor",
+            &i_cs,
+            &r.calibrated_sensor_token,
+            false,
+        )?;
+        c("prev", "sample_data", &i_sd, &r.prev, true)?;
+        c("next", "sample_data", &i_sd, &r.next, true)?;
+    }
+    for r in &t.calibrated_sensor {
+        check_ref(
+            "calibrated_sensor",
+            &r.token,
+            "sensor_token",
+            "sensor",
+            &i_sensor,
+            &r.sensor_token,
+            false,
+        )?;
+    }
+    for r in &t.sample_annotation {
+        let c = |f, tg, i, v, o| check_ref("sample_annotation", &r.token, f, tg, i, v, o);
+        c("sample_token", "sample", &i_sample, &r.sample_token, false)?;
+        c(
+            "instance_token",
+            "instance",
+            &i_inst,
+            &r.instance_token,
+            false,
+        )?;
+        c(
+            "visibility_token",
+            "visibility",
+            &i_vis,
+            &r.visibility_token,
+            true,
+        )?;
+        for a in &r.attribute_tokens {
+            c("attribute_tokens", "attribute", &i_attr, a, false)?;
+        }
+        c("prev", "sample_annotation", &i_ann, &r.prev, true)?;
+        c("next", "sample_annotation", &i_ann, &r.next, true)?;
+    }
+    for r in &t.instance {
+        let c = |f, tg, i, v| check_ref("instance", &r.token, f, tg, i, v, false);
+        c("category_token", "category", &i_cat, &r.category_token)?;
+        c(
+            "first_annotation_token",
+            "sample_annotation",
+            &i_ann,
+            &r.first_annotation_token,
+        )?;
+        c(
+            "last_annotation_token",
+            "sample_annotation",
+            &i_ann,
+            &r.last_annotation_token,
+        )?;
+    }
+    for r in &t.map {
+        for l in &r.log_tokens {
+            check_ref("map", &r.token, "log_tokens", "log", &i_log, l, false)?;
+        }
+    }
+
+    // The devkit maps every log to a map (`log_to_map[log_token]`).
+    let mapped: HashSet<&str> = t
+        .map
+        .iter()
+        .flat_map(|m| m.log_tokens.iter().map(String::as_str))
+        .collect();
+    if let Some(l) = t.log.iter().find(|l| !mapped.contains(l.token.as_str())) {
+        return Err(DatasetError::InvalidRecord {
+            table: "log".into(),
+            token: l.token.clone(),
+            reason: "no map lists this log in its log_tokens (the devkit needs one)".into(),
+        });
+    }
+
+    // Channels.
+    let mut camera_channels: Vec<String> = t
+        .sensor
+        .iter()
+        .filter(|s| s.modality == "camera")
+        .map(|s| s.channel.clone())
+        .collect();
+    camera_channels.sort_by(|a, b| natural_cmp(a, b));
+    camera_channels.dedup();
+    let channel_of_cs = |cs: usize| -> &str {
+        let s = i_sensor[t.calibrated_sensor[cs].sensor_token.as_str()];
+        &t.sensor[s].channel
+    };
+
+    // Key frames per sample and channel; annotations per sample in table order.
+    let mut keyframes: Vec<HashMap<&str, usize>> = vec![HashMap::new(); t.sample.len()];
+    for (i, sd) in t.sample_data.iter().enumerate() {
+        if !sd.is_key_frame {
+            continue;
+        }
+        let s = i_sample[sd.sample_token.as_str()];
+        let ch = channel_of_cs(i_cs[sd.calibrated_sensor_token.as_str()]);
+        if let Some(prev) = keyframes[s].insert(ch, i) {
+            return Err(DatasetError::DuplicateChannel {
+                sample: t.sample[s].token.clone(),
+                channel: ch.into(),
+                first: t.sample_data[prev].token.clone(),
+                second: sd.token.clone(),
+            });
+        }
+    }
+    let mut anns: Vec<Vec<usize>> = vec![Vec::new(); t.sample.len()];
+    for (i, a) in t.sample_annotation.iter().enumerate() {
+        anns[i_sample[a.sample_token.as_str()]].push(i);
+    }
+    let mut samples_per_scene: Vec<usize> = vec![0; t.scene.len()];
+    for s in &t.sample {
+        samples_per_scene[i_scene[s.scene_token.as_str()]] += 1;
+    }
+
+    // Scenes in name order, samples in chain order.
+    let mut scene_order: Vec<usize> = (0..t.scene.len()).collect();
+    scene_order.sort_by(|&a, &b| t.scene[a].name.cmp(&t.scene[b].name));
+    let mut scenes = Vec::with_capacity(t.scene.len());
+    let mut samples = Vec::with_capacity(t.sample.len());
+    for sc in scene_order {
+        let scene = &t.scene[sc];
+        let broken = |reason: String| DatasetError::BrokenChain {
+            scene: scene.name.clone(),
+            reason,
+        };
+        let mut chain: Vec<usize> = Vec::new();
+        let mut cur = scene.first_sample_token.as_str();
+        let mut prev = "";
+        while !cur.is_empty() {
+            let s = *i_sample
+                .get(cur)
+                .ok_or_else(|| broken(format!("next points to missing sample {cur}")))?;
+            let rec = &t.sample[s];
+            if rec.scene_token != scene.token {
+                return Err(broken(format!(
+                    "sample {cur} belongs to scene token {}",
+                    rec.scene_token
+                )));
+            }
+            if rec.prev != prev {
+                return Err(broken(format!(
+                    "sample {cur}: prev is {:?}, expected {prev:?}",
+                    rec.prev
+                )));
+            }
+            if chain.len() >= samples_per_scene[sc] {
+                return Err(broken(format!(
+                    "the chain loops or is longer than the scene's {} samples",
+                    samples_per_scene[sc]
+                )));
+            }
+            if let Some(&last) = chain.last() {
+                if rec.timestamp < t.sample[last].timestamp {
+                    return Err(broken(format!(
+                        "sample {cur} is earlier than the sample before it"
+                    )));
+                }
+            }
+            chain.push(s);
+            prev = cur;
+            cur = &rec.next;
+        }
+        if chain.len() != samples_per_scene[sc] {
+            return Err(broken(format!(
+                "the chain from first_sample_token has {} samples, the scene has {}",
+                chain.len(),
+                samples_per_scene[sc]
+            )));
+        }
+        if prev != scene.last_sample_token {
+            return Err(broken(format!(
+                "the chain ends at {prev}, last_sample_token is {}",
+                scene.last_sample_token
+            )));
+        }
+        let location = t.log[i_log[scene.log_token.as_str()]].location.clone();
+
+        let mut tokens = Vec::with_capacity(chain.len());
+        for (index, &s) in chain.iter().enumerate() {
+            let rec = &t.sample[s];
+            let kf = &keyframes[s];
+            let need = |ch: &str| -> Result<&SampleData, DatasetError> {
+                kf.get(ch)
+                    .map(|&i| &t.sample_data[i])
+                    .ok_or_else(|| DatasetError::MissingChannel {
+                        sample: rec.token.clone(),
+                        channel: ch.into(),
+                    })
+            };
+            let ego = |sd: &SampleData| {
+                let e = &t.ego_pose[i_ego[sd.ego_pose_token.as_str()]];
+                Pose {
+                    translation: e.translation,
+                    rotation: e.rotation,
+                }
+            };
+            let lidar_pose = ego(need(LIDAR_CHANNEL)?);
+            let mut cameras = Vec::with_capacity(camera_channels.len());
+            for ch in &camera_channels {
+                let sd = need(ch)?;
+                let cs = &t.calibrated_sensor[i_cs[sd.calibrated_sensor_token.as_str()]];
+                let intrinsics = intrinsics_of(cs)?;
+                cameras.push(CameraView {
+                    channel: ch.clone(),
+                    sample_data_token: sd.token.clone(),
+                    filename: sd.filename.clone(),
+                    width: sd.width,
+                    height: sd.height,
+                    timestamp_us: sd.timestamp,
+                    intrinsics,
+                    sensor_to_body: Pose {
+                        translation: cs.translation,
+                        rotation: cs.rotation,
+                    },
+                    body_to_world: ego(sd),
+                });
+            }
+            let annotations = anns[s]
+                .iter()
+                .map(|&a| {
+                    let a = &t.sample_annotation[a];
+                    let inst = &t.instance[i_inst[a.instance_token.as_str()]];
+                    let category_name =
+                        t.category[i_cat[inst.category_token.as_str()]].name.clone();
+                    let visibility_level = if a.visibility_token.is_empty() {
+                        0
+                    } else {
+                        level_of(&t.visibility[i_vis[a.visibility_token.as_str()]])
+                    };
+                    AnnotationView {
+                        token: a.token.clone(),
+                        instance_token: a.instance_token.clone(),
+                        category_name,
+                        translation: a.translation,
+                        size: a.size,
+                        rotation: a.rotation,
+                        visibility_level,
+                        attribute_names: a
+                            .attribute_tokens
+                            .iter()
+                            .map(|x| t.attribute[i_attr[x.as_str()]].name.clone())
+                            .collect(),
+                    }
+                })
+                .collect();
+            tokens.push(rec.token.clone());
+            samples.push(SampleView {
+                token: rec.token.clone(),
+                scene_name: scene.name.clone(),
+                index,
+                timestamp_us: rec.timestamp,
+                lidar_pose,
+                cameras,
+                annotations,
+            });
+        }
+        scenes.push(SceneView {
+            token: scene.token.clone(),
+            name: scene.name.clone(),
+            description: scene.description.clone(),
+            location,
+            samples: tokens,
+        });
+    }
+    Ok(Built {
+        camera_channels,
+        scenes,
+        samples,
+    })
+}
+
+/// Visibility level 1 … 4 of a visibility record: from its level name (`v0-40` … `v80-100`),
+/// else from its token parsed as an integer (nuScenes tokens are `"1"` … `"4"`), else 0.
+fn level_of(v: &Visibility) -> u8 {
+    match v.level.as_str() {
+        "v0-40" => 1,
+        "v40-60" => 2,
+        "v60-80" => 3,
+        "v80-100" => 4,
+        _ => v
+            .token
+            .parse()
+            .ok()
+            .filter(|l| (1..=4).contains(l))
+            .unwrap_or(0),
+    }
+}
+
+fn intrinsics_of(cs: &CalibratedSensor) -> Result<Intrinsics, DatasetError> {
+    let bad = |reason: &str| DatasetError::InvalidRecord {
+        table: "calibrated_sensor".into(),
+        token: cs.token.clone(),
+        reason: reason.into(),
+    };
+    let k = &cs.camera_intrinsic;
+    if k.len() != 3 || k.iter().any(|r| r.len() != 3) {
+        return Err(bad("camera_intrinsic must be a 3×3 matrix"));
+    }
+    let m: Mat3 = [
+        [k[0][0], k[0][1], k[0][2]],
+        [k[1][0], k[1][1], k[1][2]],
+        [k[2][0], k[2][1], k[2][2]],
+    ];
+    Intrinsics::from_matrix(&m).ok_or_else(|| {
+        bad("camera_intrinsic must be [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0")
+    })
+}
