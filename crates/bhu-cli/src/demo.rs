@@ -104,6 +104,7 @@ fn scene_stage(a: &DemoArgs) -> Result<PathBuf> {
         uavs: 4,
         jpeg_quality: 90,
         json: false,
+        force: true,
     })?;
     let ds = bhu_scene::nuscenes::Dataset::open(&stats.root)?;
     let present = ds.scenes()[0].samples[2].clone();

@@ -54,6 +54,10 @@ pub struct GenerateArgs {
     /// Print the summary as JSON.
     #[arg(long)]
     pub json: bool,
+    /// Replace a dataset already in --out (its version folder, samples/, maps/ and splits.json;
+    /// nothing else in the folder is touched).
+    #[arg(long)]
+    pub force: bool,
 }
 
 #[derive(Args, Debug)]
@@ -149,6 +153,7 @@ pub fn generate(a: &GenerateArgs) -> Result<bhu_scene::dataset::DatasetStats> {
     config.scene.rig.width = width;
     config.scene.rig.height = height;
     config.scene.rig.uav_count = a.uavs;
+    prepare_output(&a.out, a.force)?;
     let total = (a.scenes * a.samples_per_scene) as u64;
     let bar = crate::output::progress(total, "samples");
     let start = Instant::now();
@@ -174,6 +179,45 @@ pub fn generate(a: &GenerateArgs) -> Result<bhu_scene::dataset::DatasetStats> {
         );
     }
     Ok(stats)
+}
+
+/// Refuses a non-empty output folder unless `force`, in which case the dataset parts bhu writes
+/// (version folders holding scene.json, samples/, maps/, splits.json) are removed first, so no
+/// stale image or map of an earlier, larger dataset survives.
+fn prepare_output(out: &Path, force: bool) -> Result<()> {
+    let Ok(entries) = std::fs::read_dir(out) else {
+        return Ok(());
+    };
+    let entries: Vec<PathBuf> = entries.filter_map(|e| e.ok().map(|e| e.path())).collect();
+    if entries.is_empty() {
+        return Ok(());
+    }
+    if !force {
+        bail!(
+            "{} is not empty: choose a new folder, or pass --force to replace the dataset in it",
+            out.display()
+        );
+    }
+    for path in entries {
+        let name = path
+            .file_name()
+            .and_then(|n| n.to_str())
+            .unwrap_or_default();
+        let ours = name == "samples"
+            || name == "maps"
+            || name == "splits.json"
+            || (path.is_dir() && path.join("scene.json").is_file());
+        if !ours {
+            continue;
+        }
+        let removed = if path.is_dir() {
+            std::fs::remove_dir_all(&path)
+        } else {
+            std::fs::remove_file(&path)
+        };
+        removed.with_context(|| format!("removing {}", path.display()))?;
+    }
+    Ok(())
 }
 
 fn open(dir: &Path) -> Result<Dataset> {

@@ -479,6 +479,13 @@ pub fn sequence_around(
     })?;
     let i = sample.index;
     let n = scene.samples.len();
+    if n < PAST_SAMPLES + 1 + FUTURE_SAMPLES {
+        return Err(crate::nuscenes::DatasetError::Invalid(format!(
+            "sample {token}: its scene {} has only {n} samples; a sequence needs {PAST_SAMPLES} samples before its present frame and {FUTURE_SAMPLES} after it ({} in all)",
+            scene.name,
+            PAST_SAMPLES + 1 + FUTURE_SAMPLES
+        )));
+    }
     if i < PAST_SAMPLES || i + FUTURE_SAMPLES >= n {
         return Err(crate::nuscenes::DatasetError::Invalid(format!(
             "sample {token} is sample {} of {n} in {}: a sequence needs {PAST_SAMPLES} samples before its present frame and {FUTURE_SAMPLES} after it (valid present samples: {} … {})",

@@ -84,7 +84,7 @@ pub const SPLITS_FILE: &str = "splits.json";
 #[derive(Debug, thiserror::Error)]
 pub enum DatasetError {
     /// An I/O error on a file or folder.
-    #[error("{path}: {source}")]
+    #[error("cannot access {path}")]
     Io {
         /// The path.
         path: String,
@@ -93,7 +93,7 @@ pub enum DatasetError {
         source: std::io::Error,
     },
     /// A file that must exist does not (a table, an image).
-    #[error("missing file {path}")]
+    #[error("{path} does not exist")]
     MissingFile {
         /// The path.
         path: String,
