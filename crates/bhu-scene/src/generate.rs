@@ -11,7 +11,7 @@ use crate::render::{
 };
 use crate::traffic::{Traffic, TrafficConfig};
 use crate::uav::{Rig, RigConfig};
-use crate::world::{World, WorldConfig};
+use crate::world::{Lighting, World, WorldConfig};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -170,6 +170,10 @@ impl SceneGenerator {
         let mut boxes: Vec<ObjectBox> = Vec::new();
         let mut dynamic = Mesh::default();
         let mut shadows = Vec::new();
+        let shaded = Lighting {
+            sun: [0.0; 3],
+            ..self.world.lighting.clone()
+        };
         for v in self.traffic.snapshot() {
             if v.position.0.abs() > h || v.position.1.abs() > h {
                 continue;
@@ -183,6 +187,12 @@ impl SceneGenerator {
                 state: v.state,
                 visibility: 0.0,
             };
+            // A vehicle standing in a building's or tree's shadow gets sky light only.
+            let light = if self.world.ground.in_shadow(v.position.0, v.position.1) {
+                &shaded
+            } else {
+                &self.world.lighting
+            };
             dynamic.push_vehicle(
                 v.spec.class,
                 v.position,
@@ -190,7 +200,7 @@ impl SceneGenerator {
                 v.spec.size,
                 v.spec.paint,
                 v.instance,
-                &self.world.lighting,
+                light,
             );
             shadows.push(box_shadow(&b, &self.world.lighting));
             boxes.push(b);

@@ -390,6 +390,18 @@ pub struct GroundTexture {
     pub outside: [u8; 4],
 }
 
+impl GroundTexture {
+    /// Whether the ground at (x, y) lies in a static shadow (nearest texel; false off the texture).
+    pub fn in_shadow(&self, x: f64, y: f64) -> bool {
+        let j = ((x - self.x0) / TEXEL_M).floor();
+        let i = ((y - self.y0) / TEXEL_M).floor();
+        if i < 0.0 || j < 0.0 || i >= self.size as f64 || j >= self.size as f64 {
+            return false;
+        }
+        self.texels[i as usize * self.size + j as usize][3] > 127
+    }
+}
+
 fn lerp3(a: [f32; 3], b: [f32; 3], t: f32) -> [f32; 3] {
     [
         a[0] + (b[0] - a[0]) * t,
