@@ -3,7 +3,7 @@
 //!
 //! ```text
 //! cargo run --release -p bhu-scene --example load_sequences -- DIR \
-//!     [--sequences N] [--cache 0|K] [--threads T] [--dump FILE_PREFIX]
+//!     [--sequences N] [--cache 0|K] [--threads T] [--dump FILE_PREFIX] [--stages]
 //! ```
 //!
 //! - `--sequences N`: the first N sequences of `Split::All`, length 7, stride 1 (default: all);
@@ -16,11 +16,15 @@
 //!   `PREFIX_images_u8.npy` (u8, before normalisation), `PREFIX_intrinsics.npy` (f64
 //!   `[T, N, 3, 3]`), `PREFIX_extrinsics.npy` (f64 `[T, N, 4, 4]`), `PREFIX_decoded0.npy` (u8
 //!   `[H0, W0, 3]`, the `image` crate's decode of frame 0 / camera 0, to separate decoder
-//!   differences from resampling differences) and `PREFIX_meta.json` (tokens, channels, files).
+//!   differences from resampling differences) and `PREFIX_meta.json` (tokens, channels, files);
+//! - `--stages`: also times, on the calling thread, each stage of every image of the first
+//!   sequence (read file, JPEG decode, resize + crop, normalise) and adds the medians (ms per
+//!   image) to the JSON as `stages_ms`.
 //!
 //! Per sequence, the timed part is `SequenceLoader::load_sequence` (decode + resize + crop,
 //! intrinsics, extrinsics) followed by `SequenceInputs::normalized_images` (f32 tensor); the
-//! dataset open (JSON tables, validation) is timed separately.
+//! dataset open (JSON tables, validation) is timed separately, and `normalized_images_s` is the
+//! part of `load_s` spent in `normalized_images`.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -36,11 +40,13 @@ struct Args {
     cache: Option<usize>,
     threads: Option<usize>,
     dump: Option<String>,
+    stages: bool,
 }
 
 fn usage() -> ! {
     eprintln!(
-        "usage: load_sequences DIR [--sequences N] [--cache 0|K] [--threads T] [--dump FILE_PREFIX]"
+        "usage: load_sequences DIR [--sequences N] [--cache 0|K] [--threads T] [--dump FILE_PREFIX] \
+         [--stages]"
     );
     std::process::exit(2)
 }
@@ -54,6 +60,7 @@ fn parse_args() -> Args {
         cache: None,
         threads: None,
         dump: None,
+        stages: false,
     };
     let num = |v: Option<String>, name: &str| -> usize {
         v.and_then(|s| s.parse().ok()).unwrap_or_else(|| {
@@ -67,6 +74,7 @@ fn parse_args() -> Args {
             "--cache" => a.cache = Some(num(it.next(), "--cache")),
             "--threads" => a.threads = Some(num(it.next(), "--threads")),
             "--dump" => a.dump = Some(it.next().unwrap_or_else(|| usage())),
+            "--stages" => a.stages = true,
             "-h" | "--help" => usage(),
             s if s.starts_with("--") => {
                 eprintln!("unknown option {s}");
@@ -133,10 +141,13 @@ fn run(args: &Args, threads: usize) -> Result<(), Box<dyn std::error::Error + Se
 
     let t1 = Instant::now();
     let mut checksum = 0f64;
+    let mut normalise_s = 0f64;
     let mut first: Option<(SequenceInputs, Vec<f32>)> = None;
     for seq in seqs {
         let inputs = loader.load_sequence(seq)?;
+        let tn = Instant::now();
         let images = inputs.normalized_images();
+        normalise_s += tn.elapsed().as_secs_f64();
         // Keep the tensors observable (and not optimised away): one value per image.
         let sz = 3 * inputs.height * inputs.width;
         checksum += images
@@ -158,7 +169,11 @@ fn run(args: &Args, threads: usize) -> Result<(), Box<dyn std::error::Error + Se
 
     let stats = loader.cache_stats();
     let count = seqs.len();
-    let out = serde_json::json!({
+    let stages = match (args.stages, seqs.first()) {
+        (true, Some(seq)) => Some(stage_times(&ds, &loader, seq)?),
+        _ => None,
+    };
+    let mut out = serde_json::json!({
         "impl": "bhu",
         "dataset": args.dir.display().to_string(),
         "sequences": count,
@@ -171,12 +186,57 @@ fn run(args: &Args, threads: usize) -> Result<(), Box<dyn std::error::Error + Se
         "cache_hits": stats.hits,
         "open_s": open_s,
         "load_s": load_s,
+        "normalized_images_s": normalise_s,
         "sequences_per_s": if load_s > 0.0 { count as f64 / load_s } else { 0.0 },
         "ms_per_sequence": if count > 0 { 1e3 * load_s / count as f64 } else { 0.0 },
         "checksum": checksum,
     });
+    if let Some(st) = stages {
+        out["stages_ms"] = st;
+    }
     println!("{out}");
     Ok(())
+}
+
+/// Median per-image times (ms) of each stage over the images of `seq`, on this thread.
+fn stage_times(
+    ds: &Dataset,
+    loader: &SequenceLoader,
+    seq: &bhu_scene::nuscenes::Sequence,
+) -> Result<serde_json::Value, Box<dyn std::error::Error + Send + Sync>> {
+    let p = *loader.preprocess();
+    let mut t = [Vec::new(), Vec::new(), Vec::new(), Vec::new()];
+    for tok in &seq.samples {
+        let s = ds.sample(tok)?;
+        for ch in loader.channels() {
+            let cam = s.camera(ch).ok_or("missing camera")?;
+            let c0 = Instant::now();
+            let bytes = std::fs::read(ds.path_of(&cam.filename))?;
+            let c1 = Instant::now();
+            let img = image::load_from_memory(&bytes)?.to_rgb8();
+            let c2 = Instant::now();
+            let chw = p.apply_chw(img.as_raw(), img.width(), img.height());
+            let c3 = Instant::now();
+            let f = bhu_scene::nuscenes::preprocess::normalize_imagenet(&chw);
+            let c4 = Instant::now();
+            std::hint::black_box(&f);
+            for (v, (a, b)) in t.iter_mut().zip([(c0, c1), (c1, c2), (c2, c3), (c3, c4)]) {
+                v.push((b - a).as_secs_f64() * 1e3);
+            }
+        }
+    }
+    let med = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let [mut r, mut d, mut z, mut n] = t;
+    Ok(serde_json::json!({
+        "images": r.len(),
+        "read": med(&mut r),
+        "decode": med(&mut d),
+        "resize_crop": med(&mut z),
+        "normalise": med(&mut n),
+    }))
 }
 
 fn write(
