@@ -374,7 +374,7 @@ fn writer_rejects_bad_scenes() {
     w.add_scene(&base, &map).unwrap();
     let e = w.finish().unwrap_err().to_string();
     assert!(
-        e.contains("missing file") && e.contains(&base.samples[0].cameras[0].filename),
+        e.contains("does not exist") && e.contains(&base.samples[0].cameras[0].filename),
         "{e}"
     );
 }
@@ -601,8 +601,10 @@ fn sequence_loader_outputs_and_cache() {
     });
     assert_eq!(b3, b);
     // The decoded image matches the direct preprocessing of the JPEG.
-    let img = image::open(ds.path_of(&cam.filename)).unwrap().to_rgb8();
-    assert_eq!(a.image(0, 1), p.apply_chw(img.as_raw(), 160, 90).as_slice());
+    let bytes = std::fs::read(ds.path_of(&cam.filename)).unwrap();
+    let (rgb, w, h) = bhu_scene::nuscenes::sequence::decode_rgb(&bytes).unwrap();
+    assert_eq!((w, h), (160, 90));
+    assert_eq!(a.image(0, 1), p.apply_chw(&rgb, 160, 90).as_slice());
     // ImageNet normalisation.
     let f = a.normalized_images();
     assert_eq!(f.len(), a.images.len());
@@ -639,7 +641,7 @@ fn error_missing_table_file() {
     std::fs::remove_file(&p).unwrap();
     let e = open_err(dir.path());
     assert!(
-        e.contains("missing file") && e.contains(&p.display().to_string()),
+        e.contains("does not exist") && e.contains(&p.display().to_string()),
         "{e}"
     );
     // No version folder at all.

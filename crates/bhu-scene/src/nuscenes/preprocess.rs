@@ -166,14 +166,21 @@ pub const IMAGENET_STD: [f32; 3] = [0.229, 0.224, 0.225];
 /// CHW u8 RGB (3 planes) → f32 as torchvision `ToTensor` + `Normalize(IMAGENET_MEAN,
 /// IMAGENET_STD)`: (v / 255 − mean_c) / std_c.
 pub fn normalize_imagenet(chw: &[u8]) -> Vec<f32> {
-    let n = chw.len() / 3;
-    chw.iter()
-        .enumerate()
-        .map(|(i, &v)| {
-            let c = (i / n.max(1)).min(2);
-            (v as f32 / 255.0 - IMAGENET_MEAN[c]) / IMAGENET_STD[c]
-        })
-        .collect()
+    let n = (chw.len() / 3).max(1);
+    let mut out = vec![0f32; chw.len()];
+    for (c, (dst, src)) in out.chunks_mut(n).zip(chw.chunks(n)).enumerate() {
+        normalize_plane(src, dst, c.min(2));
+    }
+    out
+}
+
+/// One plane of [`normalize_imagenet`]: dst = (src / 255 − mean_c) / std_c, computed in the
+/// same order of f32 operations as torchvision so the values are identical.
+pub fn normalize_plane(src: &[u8], dst: &mut [f32], channel: usize) {
+    let (mean, std) = (IMAGENET_MEAN[channel], IMAGENET_STD[channel]);
+    for (d, &v) in dst.iter_mut().zip(src) {
+        *d = (v as f32 / 255.0 - mean) / std;
+    }
 }
 
 /// BEV frame → world of a sample: the `LIDAR_TOP` ego pose with its yaw only (translation as

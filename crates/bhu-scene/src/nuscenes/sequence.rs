@@ -12,7 +12,7 @@ use std::sync::Arc;
 
 use rayon::prelude::*;
 
-use super::preprocess::{camera_to_bev_matrix, normalize_imagenet, Preprocess};
+use super::preprocess::{camera_to_bev_matrix, normalize_plane, Preprocess};
 use super::reader::{Dataset, Sequence};
 use super::DatasetError;
 
@@ -61,11 +61,16 @@ impl SequenceInputs {
     /// All images as f32 normalised with the ImageNet mean / std (torchvision `ToTensor` +
     /// `Normalize`), shape `[T, N, 3, H, W]`.
     pub fn normalized_images(&self) -> Vec<f32> {
-        let sz = 3 * self.height * self.width;
-        self.images
-            .chunks(sz.max(1))
-            .flat_map(normalize_imagenet)
-            .collect()
+        let mut out = vec![0f32; self.images.len()];
+        let plane = (self.height * self.width).max(1);
+        for (k, (dst, src)) in out
+            .chunks_mut(plane)
+            .zip(self.images.chunks(plane))
+            .enumerate()
+        {
+            normalize_plane(src, dst, k % 3);
+        }
+        out
     }
 }
 
@@ -268,21 +273,99 @@ pub fn load_image(
     p: &Preprocess,
 ) -> Result<Vec<u8>, DatasetError> {
     let bytes = std::fs::read(path).map_err(|e| DatasetError::io(path, e))?;
-    let img = image::load_from_memory(&bytes)
-        .map_err(|e| DatasetError::Image {
-            path: path.display().to_string(),
-            message: format!("cannot decode image: {e}"),
-        })?
-        .to_rgb8();
-    if img.width() != width || img.height() != height {
+    let (rgb, w, h) = decode_rgb(&bytes).map_err(|message| DatasetError::Image {
+        path: path.display().to_string(),
+        message: format!("cannot decode image: {message}"),
+    })?;
+    if w != width || h != height {
         return Err(DatasetError::Image {
             path: path.display().to_string(),
-            message: format!(
-                "image is {}×{}, sample_data says {width}×{height}",
-                img.width(),
-                img.height()
-            ),
+            message: format!("image is {w}×{h}, sample_data says {width}×{height}"),
         });
     }
-    Ok(p.apply_chw(img.as_raw(), width, height))
+    Ok(p.apply_chw(&rgb, width, height))
+}
+
+/// Decodes an image to interleaved RGB8 (`[height, width, 3]`): JPEG with `zune-jpeg` (SIMD
+/// IDCT and colour conversion, about 1.7× the `image` crate's decoder), anything else (PNG, …)
+/// with the `image` crate.
+pub fn decode_rgb(bytes: &[u8]) -> Result<(Vec<u8>, u32, u32), String> {
+    if bytes.starts_with(&[0xFF, 0xD8]) {
+        // zune-jpeg 0.4 has debug assertions that malformed streams can trip (found by the
+        // `image_decode` fuzz target; release builds saturate there instead). A panic, or any zune
+        // error, falls back to the `image` crate's decoder, which reports a clean error.
+        let zune = std::panic::catch_unwind(|| {
+            use zune_core::colorspace::ColorSpace;
+            use zune_core::options::DecoderOptions;
+            let options = DecoderOptions::default().jpeg_set_out_colorspace(ColorSpace::RGB);
+            let mut decoder = zune_jpeg::JpegDecoder::new_with_options(bytes, options);
+            let pixels = decoder.decode().ok()?;
+            let (w, h) = decoder.dimensions()?;
+            (pixels.len() == w as usize * h as usize * 3).then_some((pixels, w as u32, h as u32))
+        });
+        if let Ok(Some(decoded)) = zune {
+            return Ok(decoded);
+        }
+    }
+    let img = image::load_from_memory(bytes)
+        .map_err(|e| e.to_string())?
+        .to_rgb8();
+    let (w, h) = img.dimensions();
+    Ok((img.into_raw(), w, h))
+}
+
+#[cfg(test)]
+mod decode_tests {
+    use super::decode_rgb;
+
+    fn smooth(w: u32, h: u32) -> Vec<u8> {
+        (0..h)
+            .flat_map(|y| {
+                (0..w).flat_map(move |x| {
+                    [
+                        (x * 255 / w) as u8,
+                        (y * 255 / h) as u8,
+                        ((x + y) % 256) as u8,
+                    ]
+                })
+            })
+            .collect()
+    }
+
+    #[test]
+    fn jpeg_and_png_decode() {
+        let (w, h) = (96, 64);
+        let rgb = smooth(w, h);
+        let jpeg = crate::dataset::encode_jpeg(&rgb, w, h, 95).unwrap();
+        let (out, ow, oh) = decode_rgb(&jpeg).unwrap();
+        assert_eq!((ow, oh), (w, h));
+        let mad: f64 = out
+            .iter()
+            .zip(&rgb)
+            .map(|(&a, &b)| (a as f64 - b as f64).abs())
+            .sum::<f64>()
+            / rgb.len() as f64;
+        assert!(mad < 3.0, "mean abs error {mad}");
+        let mut png = Vec::new();
+        image::RgbImage::from_raw(w, h, rgb.clone())
+            .unwrap()
+            .write_to(
+                &mut std::io::Cursor::new(&mut png),
+                image::ImageOutputFormat::Png,
+            )
+            .unwrap();
+        assert_eq!(decode_rgb(&png).unwrap(), (rgb, w, h));
+    }
+
+    #[test]
+    fn broken_images_are_errors() {
+        let rgb = smooth(32, 32);
+        let jpeg = crate::dataset::encode_jpeg(&rgb, 32, 32, 90).unwrap();
+        for cut in [2, 20, jpeg.len() / 2] {
+            // Truncated data either decodes (padded) or is an error, never a panic.
+            let _ = decode_rgb(&jpeg[..cut]);
+        }
+        assert!(decode_rgb(&[0xFF, 0xD8, 0x00]).is_err());
+        assert!(decode_rgb(b"not an image").is_err());
+    }
 }
