@@ -543,9 +543,31 @@ def main():
     ap.add_argument("--size", type=int, default=200)
     ap.add_argument("--instances", type=int, default=30)
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--write-bench", metavar="DIR", help="write the --bench arrays as DIR/{pred,gt}.npy")
+    ap.add_argument("--pred", help="score a prediction file (int32 [sequence, frame, H, W]) ...")
+    ap.add_argument("--gt", help="... against this ground truth, as `bhu metrics --json` does")
     a = ap.parse_args()
+    if a.pred or a.gt:
+        if not (a.pred and a.gt):
+            ap.error("--pred and --gt go together")
+        t0 = time.perf_counter()
+        pred, gt = np.load(a.pred), np.load(a.gt)
+        out = evaluate(pred, gt)
+        out["seconds"] = time.perf_counter() - t0
+        print(json.dumps(out))
+        return
+    if a.write_bench:
+        rng = np.random.default_rng(0)
+        gt = np.stack([boxes_sequence(rng, a.frames, a.size, a.size, a.instances, size=(4, 12))
+                       for _ in range(a.sequences)]).astype(np.int32)
+        pred = np.stack([perturb(rng, gt[s], np.arange(1, 200), n_false=3)
+                         for s in range(a.sequences)]).astype(np.int32)
+        os.makedirs(a.write_bench, exist_ok=True)
+        np.save(os.path.join(a.write_bench, "pred.npy"), pred)
+        np.save(os.path.join(a.write_bench, "gt.npy"), gt)
+        return
     if not (a.golden or a.selftest or a.bench):
-        ap.error("one of --golden, --selftest, --bench")
+        ap.error("one of --golden, --selftest, --bench, --write-bench, --pred/--gt")
     if a.selftest:
         selftest()
     if a.golden:
