@@ -208,30 +208,20 @@ fn setup_polygon(
         let pa = (dz1 * dy2 - dz2 * dy1) / det;
         let pb = (dx1 * dz2 - dx2 * dz1) / det;
         let pc = v[0].2 - pa * v[0].0 - pb * v[0].1;
-        let minx = v
-            .iter()
-            .map(|p| p.0)
-            .fold(f64::INFINITY, f64::min)
-            .ceil()
-            .max(0.0);
-        let maxx = v
-            .iter()
-            .map(|p| p.0)
-            .fold(f64::NEG_INFINITY, f64::max)
-            .floor()
-            .min(w as f64 - 1.0);
-        let miny = v
-            .iter()
-            .map(|p| p.1)
-            .fold(f64::INFINITY, f64::min)
-            .ceil()
-            .max(0.0);
-        let maxy = v
-            .iter()
-            .map(|p| p.1)
-            .fold(f64::NEG_INFINITY, f64::max)
-            .floor()
-            .min(h as f64 - 1.0);
+        let (lo, hi) = v.iter().fold(
+            (
+                (f64::INFINITY, f64::INFINITY),
+                (f64::NEG_INFINITY, f64::NEG_INFINITY),
+            ),
+            |(lo, hi), p| {
+                (
+                    (lo.0.min(p.0), lo.1.min(p.1)),
+                    (hi.0.max(p.0), hi.1.max(p.1)),
+                )
+            },
+        );
+        let (minx, maxx) = (lo.0.ceil().max(0.0), hi.0.floor().min(w as f64 - 1.0));
+        let (miny, maxy) = (lo.1.ceil().max(0.0), hi.1.floor().min(h as f64 - 1.0));
         if minx > maxx || miny > maxy {
             continue;
         }

@@ -268,23 +268,11 @@ pub fn natural_cmp(a: &str, b: &str) -> std::cmp::Ordering {
 }
 
 /// Writes `bytes` to `path` through a temporary file in the same folder, `sync_all` and a rename
-/// (the pattern of `bhu_npy::write_atomic`), so that a reader never sees a half-written file.
+/// (`bhu_npy::write_atomic`), so that a reader never sees a half-written file.
 pub(crate) fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> Result<(), DatasetError> {
-    use std::io::Write;
-    let file_name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "out".into());
-    let tmp = path.with_file_name(format!(".{file_name}.tmp{}", std::process::id()));
-    let result = std::fs::File::create(&tmp)
-        .and_then(|mut f| f.write_all(bytes).and_then(|_| f.sync_all()))
-        .and_then(|_| std::fs::rename(&tmp, path));
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result.map_err(|source| DatasetError::Io {
-        path: path.display().to_string(),
-        source,
+    bhu_npy::write_atomic(path, bytes).map_err(|e| match e {
+        bhu_npy::NpyError::Io { path, source } => DatasetError::Io { path, source },
+        other => DatasetError::Invalid(other.to_string()),
     })
 }
 
