@@ -48,6 +48,16 @@ pub struct GenerateArgs {
     /// Number of UAVs.
     #[arg(long, default_value_t = 4)]
     pub uavs: usize,
+    /// Horizontal field of view of the UAV cameras, degrees (square pixels, principal point at
+    /// the image centre).
+    #[arg(long, default_value_t = 90.0)]
+    pub hfov_deg: f64,
+    /// Camera pitch below the horizon, degrees.
+    #[arg(long, default_value_t = 50.0)]
+    pub pitch_deg: f64,
+    /// Hovering altitude, metres.
+    #[arg(long, default_value_t = 50.0)]
+    pub altitude_m: f64,
     /// JPEG quality (1–100).
     #[arg(long, default_value_t = 90)]
     pub jpeg_quality: u8,
@@ -143,6 +153,15 @@ pub fn generate(a: &GenerateArgs) -> Result<bhu_scene::dataset::DatasetStats> {
     if !(1..=100).contains(&a.jpeg_quality) {
         bail!("--jpeg-quality must be in 1…100");
     }
+    if !(a.hfov_deg > 1.0 && a.hfov_deg < 179.0) {
+        bail!("--hfov-deg must be in (1, 179) degrees");
+    }
+    if !(a.pitch_deg > 5.0 && a.pitch_deg <= 90.0) {
+        bail!("--pitch-deg must be in (5, 90] degrees (below the horizon)");
+    }
+    if !(a.altitude_m > 2.0 && a.altitude_m <= 500.0) {
+        bail!("--altitude-m must be in (2, 500] metres");
+    }
     let mut config = DatasetConfig {
         scenes: a.scenes,
         seed: a.seed,
@@ -153,6 +172,9 @@ pub fn generate(a: &GenerateArgs) -> Result<bhu_scene::dataset::DatasetStats> {
     config.scene.rig.width = width;
     config.scene.rig.height = height;
     config.scene.rig.uav_count = a.uavs;
+    config.scene.rig.hfov_deg = a.hfov_deg;
+    config.scene.rig.pitch_deg = a.pitch_deg;
+    config.scene.rig.altitude_m = a.altitude_m;
     prepare_output(&a.out, a.force)?;
     let total = (a.scenes * a.samples_per_scene) as u64;
     let bar = crate::output::progress(total, "samples");

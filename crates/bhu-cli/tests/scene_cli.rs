@@ -1142,3 +1142,62 @@ fn generate_refuses_a_non_empty_folder_unless_forced() {
         "keep me"
     );
 }
+
+#[test]
+fn one_thread_gives_the_same_dataset() {
+    let dir = tmp();
+    let out = dir.path().join("one-thread");
+    let args = generate_args(&out, SEED);
+    let run = std::process::Command::new(env!("CARGO_BIN_EXE_bhu"))
+        .args(&args)
+        .current_dir(dir.path())
+        .env("RAYON_NUM_THREADS", "1")
+        .output()
+        .unwrap();
+    assert!(run.status.success(), "{}", text(&run.stderr));
+    for t in TABLES {
+        assert!(
+            std::fs::read(table_path(&out, t)).unwrap()
+                == std::fs::read(table_path(root(), t)).unwrap(),
+            "{t}.json differs with RAYON_NUM_THREADS=1"
+        );
+    }
+    for cam in ["UAV_1", "UAV_4"] {
+        let d = root().join("samples").join(cam);
+        for name in listing(&d) {
+            assert!(
+                std::fs::read(d.join(&name)).unwrap()
+                    == std::fs::read(out.join("samples").join(cam).join(&name)).unwrap(),
+                "samples/{cam}/{name} differs with RAYON_NUM_THREADS=1"
+            );
+        }
+    }
+}
+
+#[test]
+fn camera_arguments_are_checked() {
+    let dir = tmp();
+    let out = dir.path().join("never");
+    for (flag, value) in [
+        ("--hfov-deg", "0"),
+        ("--hfov-deg", "180"),
+        ("--pitch-deg", "2"),
+        ("--pitch-deg", "120"),
+        ("--altitude-m", "0.5"),
+    ] {
+        let args = [
+            "scene",
+            "generate",
+            "--scenes",
+            "1",
+            "--resolution",
+            "32x18",
+            "--out",
+            s(&out),
+            flag,
+            value,
+        ];
+        fails(&args, dir.path(), &[flag]);
+        assert!(!out.exists());
+    }
+}
