@@ -301,7 +301,7 @@ pub fn decode_rgb(bytes: &[u8]) -> Result<(Vec<u8>, u32, u32), String> {
             let mut decoder = zune_jpeg::JpegDecoder::new_with_options(bytes, options);
             let pixels = decoder.decode().ok()?;
             let (w, h) = decoder.dimensions()?;
-            (pixels.len() == w as usize * h as usize * 3).then_some((pixels, w as u32, h as u32))
+            (pixels.len() == w * h * 3).then_some((pixels, w as u32, h as u32))
         });
         if let Ok(Some(decoded)) = zune {
             return Ok(decoded);
