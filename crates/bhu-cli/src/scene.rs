@@ -15,8 +15,8 @@ use std::time::Instant;
 
 #[derive(Subcommand, Debug)]
 pub enum SceneCommand {
-    /// Generate a synthetic dataset in nuScenes format (Air-Co-Pred layout: UAV_1…UAV_n cameras at
-    /// 50 m, a virtual LIDAR_TOP defining the BEV frame, 2 Hz key frames).
+    /// Generate a synthetic dataset in nuScenes format (Air-Co-Pred layout: UAV_1…UAV_n cameras,
+    /// 50 m up by default, a virtual LIDAR_TOP defining the BEV frame, 2 Hz key frames).
     Generate(GenerateArgs),
     /// Summarise a dataset: scenes, samples, cameras, boxes per class and visibility.
     Info(InfoArgs),
@@ -144,8 +144,8 @@ fn grid_of(range: &str) -> Result<BevGrid> {
 /// Generates a dataset; returns the dataset summary.
 pub fn generate(a: &GenerateArgs) -> Result<bhu_scene::dataset::DatasetStats> {
     let (width, height) = parse_resolution(&a.resolution)?;
-    if a.scenes == 0 || a.samples_per_scene == 0 {
-        bail!("--scenes and --samples-per-scene must be at least 1");
+    if !(1..=100_000).contains(&a.scenes) || !(1..=100_000).contains(&a.samples_per_scene) {
+        bail!("--scenes and --samples-per-scene must be in 1…100000");
     }
     if !(1..=16).contains(&a.uavs) {
         bail!("--uavs must be in 1…16");
@@ -159,8 +159,8 @@ pub fn generate(a: &GenerateArgs) -> Result<bhu_scene::dataset::DatasetStats> {
     if !(a.pitch_deg > 5.0 && a.pitch_deg <= 90.0) {
         bail!("--pitch-deg must be in (5, 90] degrees (below the horizon)");
     }
-    if !(a.altitude_m > 2.0 && a.altitude_m <= 500.0) {
-        bail!("--altitude-m must be in (2, 500] metres");
+    if !(a.altitude_m >= 35.0 && a.altitude_m <= 500.0) {
+        bail!("--altitude-m must be in [35, 500] metres (above the tallest building, 30 m)");
     }
     let mut config = DatasetConfig {
         scenes: a.scenes,
@@ -176,7 +176,7 @@ pub fn generate(a: &GenerateArgs) -> Result<bhu_scene::dataset::DatasetStats> {
     config.scene.rig.pitch_deg = a.pitch_deg;
     config.scene.rig.altitude_m = a.altitude_m;
     prepare_output(&a.out, a.force)?;
-    let total = (a.scenes * a.samples_per_scene) as u64;
+    let total = a.scenes as u64 * a.samples_per_scene as u64;
     let bar = crate::output::progress(total, "samples");
     let start = Instant::now();
     let stats = generate_dataset(&a.out, &config, &|done| bar.set_position(done as u64))

@@ -1184,6 +1184,8 @@ fn camera_arguments_are_checked() {
         ("--pitch-deg", "2"),
         ("--pitch-deg", "120"),
         ("--altitude-m", "0.5"),
+        ("--altitude-m", "20"),
+        ("--samples-per-scene", "1000000000000"),
     ] {
         let args = [
             "scene",

@@ -111,7 +111,7 @@ pub fn generate_dataset(
         for rig in &rigs {
             writer.channel_dir(&rig.channel)?;
         }
-        let mut samples = Vec::with_capacity(config.scene.samples);
+        let mut samples = Vec::with_capacity(config.scene.samples.min(1024));
         while !generator.finished() {
             let mut sample = generator.next_sample();
             let files: Vec<String> = rigs

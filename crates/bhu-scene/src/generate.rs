@@ -3,7 +3,7 @@
 //! Every random draw comes from a ChaCha8 stream derived from (run seed, purpose, scene index), so
 //! a scene is the same whatever other scenes are generated and whatever the thread count.
 
-use crate::geometry::Pose;
+use crate::geometry::{add, Pose};
 use crate::mesh::Mesh;
 use crate::model::{CameraFrame, ObjectBox, SampleRecord};
 use crate::render::{
@@ -235,16 +235,25 @@ impl SceneGenerator {
                 b.visibility = b.visibility.max(f);
             }
         }
+        // The record is in dataset coordinates: world + (h, h, 0), origin at the map's corner.
+        let offset = self.world.dataset_offset();
+        let shift = |mut p: Pose| {
+            p.translation = add(p.translation, offset);
+            p
+        };
+        for b in &mut boxes {
+            b.center = add(b.center, offset);
+        }
         let record = SampleRecord {
             timestamp_us: self.start_us
                 + (self.next as f64 * self.config.sample_period_s * 1e6).round() as u64,
-            lidar_pose: self.lidar_pose,
+            lidar_pose: shift(self.lidar_pose),
             cameras: self
                 .rig
                 .poses()
                 .into_iter()
                 .map(|body_to_world| CameraFrame {
-                    body_to_world,
+                    body_to_world: shift(body_to_world),
                     filename: String::new(),
                 })
                 .collect(),

@@ -4,7 +4,8 @@
 //! 1. **Ground**: every pixel's ray p(t) = C + t·d (d = R·K⁻¹·(u, v, 1)ᵀ, camera z-depth t) meets the
 //!    plane z = 0 at t = −C_z / d_z; the lit ground texture (static shadows baked in) is sampled
 //!    bilinearly from the mip level whose texel matches the pixel footprint on the ground,
-//!    ρ = t·|d|/f_x · √(|d| / |d_z|).
+//!    ρ = t / (f_x·√|d_z|) for d = R·(x, y, 1) (the geometric mean of the pixel's extent across the
+//!    ray, t / (f_x·√|d|), and along it on the ground, stretched by |d| / |d_z|).
 //! 2. **Vehicle shadows**: each vehicle's shadow (convex hull of its box corners projected along
 //!    the sun direction onto z = 0) is drawn as a ground decal that darkens ground pixels not
 //!    already in shadow by ambient / (ambient + sun·cos θ).
@@ -420,8 +421,7 @@ pub fn render(
                     if d[2] < -1e-9 && view.c[2] > 0.0 {
                         let t = -view.c[2] / d[2];
                         let (x, y) = (view.c[0] + t * d[0], view.c[1] + t * d[1]);
-                        let dn = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
-                        let footprint = t * dn / k.fx * (dn / -d[2]).sqrt();
+                        let footprint = t / (k.fx * (-d[2]).sqrt());
                         let (color, shadowed) = mips.sample(x, y, footprint);
                         rgb[px * 3] = color[0] as u8;
                         rgb[px * 3 + 1] = color[1] as u8;

@@ -223,16 +223,12 @@ fn rasterize(poly: &[(f64, f64); 4], grid: &BevGrid, mut visit: impl FnMut(usize
     }
 }
 
-/// Rounded (half to even) mean (row, column) of the pixels where `mask(p)` holds.
-fn mask_center(ids: &[i32], cols: usize, id: i32) -> Option<(f64, f64)> {
-    let (mut sr, mut sc, mut n) = (0f64, 0f64, 0usize);
-    for (p, &v) in ids.iter().enumerate() {
-        if v == id {
-            sr += (p / cols) as f64;
-            sc += (p % cols) as f64;
-            n += 1;
-        }
-    }
+/// Rounded (half to even) mean (row, column) of a list of pixel indices (row-major, `cols` wide).
+fn pixel_center(pixels: &[usize], cols: usize) -> Option<(f64, f64)> {
+    let n = pixels.len();
+    let (sr, sc) = pixels.iter().fold((0f64, 0f64), |(sr, sc), &p| {
+        (sr + (p / cols) as f64, sc + (p % cols) as f64)
+    });
     (n > 0).then(|| {
         (
             (sr / n as f64).round_ties_even(),
@@ -336,55 +332,71 @@ pub fn bev_targets(
             rasterize(&poly, &grid, |r, c| frame[r * grid.cols + c] = track.id);
         }
     }
-    // 4. Flow (generate_flow), 5. centreness and offsets.
+    // 4. Flow (generate_flow), 5. centreness and offsets, from each instance's pixel list.
     let cols = grid.cols;
+    let n_ids = order.len() + 1;
     let mut flow = vec![IGNORE; t_len * 2 * hw];
     let mut centerness = vec![0f32; t_len * hw];
     let mut offset = vec![IGNORE; t_len * 2 * hw];
-    let mut centers: Vec<Vec<Option<(f64, f64)>>> = vec![vec![None; order.len() + 1]; t_len];
-    for t in 0..t_len {
-        let frame = &instance[t * hw..(t + 1) * hw];
-        for id in 1..=order.len() as i32 {
-            centers[t][id as usize] = mask_center(frame, cols, id);
-        }
-    }
-    for token in &order {
-        let track = &tracks[token];
-        let id = track.id;
-        let set_flow = |t: usize, target: (f64, f64), instance: &[i32], flow: &mut [f32]| {
-            for p in 0..hw {
-                if instance[t * hw + p] == id {
-                    let (r, c) = ((p / cols) as f64, (p % cols) as f64);
-                    flow[(t * 2) * hw + p] = (target.1 - c) as f32;
-                    flow[(t * 2 + 1) * hw + p] = (target.0 - r) as f32;
+    // pixels[t][id]: the pixels of instance id at frame t, in raster order.
+    let pixels: Vec<Vec<Vec<usize>>> = (0..t_len)
+        .map(|t| {
+            let mut lists = vec![Vec::new(); n_ids];
+            for (p, &id) in instance[t * hw..(t + 1) * hw].iter().enumerate() {
+                if id > 0 {
+                    lists[id as usize].push(p);
                 }
             }
+            lists
+        })
+        .collect();
+    let centers: Vec<Vec<Option<(f64, f64)>>> = pixels
+        .iter()
+        .map(|lists| lists.iter().map(|l| pixel_center(l, cols)).collect())
+        .collect();
+    for token in &order {
+        let track = &tracks[token];
+        let id = track.id as usize;
+        let mut set_flow = |t: usize, target: (f64, f64)| {
+            for &p in &pixels[t][id] {
+                let (r, c) = ((p / cols) as f64, (p % cols) as f64);
+                flow[(t * 2) * hw + p] = (target.1 - c) as f32;
+                flow[(t * 2 + 1) * hw + p] = (target.0 - r) as f32;
+            }
         };
-        if let Some(c0) = centers[0][id as usize] {
-            set_flow(0, c0, &instance, &mut flow);
+        if let Some(c0) = centers[0][id] {
+            set_flow(0, c0);
         }
         for &t in track.timesteps.iter().skip(1) {
-            if let (Some(_), Some(prev)) = (centers[t][id as usize], centers[t - 1][id as usize]) {
-                set_flow(t, prev, &instance, &mut flow);
+            if let (Some(_), Some(prev)) = (centers[t][id], centers[t - 1][id]) {
+                set_flow(t, prev);
             }
         }
     }
     let sigma2 = CENTER_SIGMA * CENTER_SIGMA;
+    // exp(−d²/σ²) underflows to 0 in f32 once d ≥ 31 px (σ = 3), so a ±31 px window around each
+    // centre gives exactly the full-grid maximum.
+    let reach = 31i64;
     for t in 0..t_len {
-        for id in 1..=order.len() as i32 {
-            let Some((rc, cc)) = centers[t][id as usize] else {
+        for id in 1..n_ids {
+            let Some((rc, cc)) = centers[t][id] else {
                 continue;
             };
-            for p in 0..hw {
-                let (r, c) = ((p / cols) as f64, (p % cols) as f64);
-                let (dr, dc) = ((rc - r) as f32, (cc - c) as f32);
-                let g = (-(dr * dr + dc * dc) / sigma2).exp();
-                let cell = &mut centerness[t * hw + p];
-                *cell = cell.max(g);
-                if instance[t * hw + p] == id {
-                    offset[(t * 2) * hw + p] = dr;
-                    offset[(t * 2 + 1) * hw + p] = dc;
+            let (ri, ci) = (rc as i64, cc as i64);
+            let (r0, r1) = ((ri - reach).max(0), (ri + reach).min(grid.rows as i64 - 1));
+            let (c0, c1) = ((ci - reach).max(0), (ci + reach).min(cols as i64 - 1));
+            for r in r0..=r1 {
+                for c in c0..=c1 {
+                    let (dr, dc) = ((rc - r as f64) as f32, (cc - c as f64) as f32);
+                    let g = (-(dr * dr + dc * dc) / sigma2).exp();
+                    let cell = &mut centerness[t * hw + r as usize * cols + c as usize];
+                    *cell = cell.max(g);
                 }
+            }
+            for &p in &pixels[t][id] {
+                let (r, c) = ((p / cols) as f64, (p % cols) as f64);
+                offset[(t * 2) * hw + p] = (rc - r) as f32;
+                offset[(t * 2 + 1) * hw + p] = (cc - c) as f32;
             }
         }
     }

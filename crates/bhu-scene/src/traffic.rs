@@ -20,6 +20,8 @@ use rand_distr::{Distribution, Exp};
 
 /// Simulation time step, seconds.
 pub const DT_S: f64 = 0.1;
+/// Longest parked vehicle body, metres (see [`Traffic::new`]).
+pub const MAX_PARKED_LENGTH_M: f64 = 5.2;
 /// Speed below which a vehicle on the road counts as stopped, m/s.
 pub const STOPPED_BELOW_MPS: f64 = 0.5;
 
@@ -378,9 +380,13 @@ impl Traffic {
                 } else {
                     VehicleClass::Van
                 };
+                // Stalls are 5.5 m deep and face each other, kerb slots are 6 m apart with ±0.3 m
+                // jitter: parked bodies are at most 5.2 m long so neighbours never overlap.
+                let mut spec = draw_spec(rng, class);
+                spec.size[1] = spec.size[1].min(MAX_PARKED_LENGTH_M);
                 parked.push(VehicleSnapshot {
                     instance: next_instance,
-                    spec: draw_spec(rng, class),
+                    spec,
                     position: pos,
                     yaw,
                     speed: 0.0,

@@ -91,8 +91,8 @@ pub struct Rig {
 }
 
 impl Rig {
-    /// Places the UAVs around the scene centre (azimuths 45° + 90°·u with ±8° jitter, each facing
-    /// the centre within ±6°).
+    /// Places the UAVs around the scene centre (azimuths 45° + 360°/n·u with ±8° jitter — 45° +
+    /// 90°·u for the default four — each facing the centre within ±6°).
     pub fn new(config: RigConfig, mut rng: ChaCha8Rng) -> Rig {
         let intrinsics = Intrinsics::from_hfov(config.width, config.height, config.hfov_deg);
         let sensor_to_body = Pose::from_matrix(

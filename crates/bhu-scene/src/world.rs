@@ -16,6 +16,8 @@ pub const LANE_WIDTH_M: f64 = 3.5;
 pub const PARKING_WIDTH_M: f64 = 2.5;
 /// Sidewalk width, metres.
 pub const SIDEWALK_WIDTH_M: f64 = 3.0;
+/// Map mask resolution, metres per pixel (the nuScenes devkit's default `map_resolution`).
+pub const MAP_RESOLUTION_M: f64 = 0.1;
 /// Ground texture resolution, metres per texel.
 pub const TEXEL_M: f64 = 0.1;
 
@@ -934,37 +936,47 @@ impl World {
         }
     }
 
-    /// The map raster (nuScenes `map` semantic prior): 0.5 m per pixel over the world, RGB-coded
-    /// surfaces and buildings, PNG-encoded. Row 0 is the north edge (y = +h).
+    /// The map mask (nuScenes `map`, category `semantic_prior`): the drivable surface (roads,
+    /// intersections, parking lots) as an 8-bit grey PNG, 255 = drivable, at the devkit's default
+    /// 0.1 m per pixel. It covers the world in *dataset* coordinates (world + (h, h), see
+    /// [`World::dataset_offset`]), with the devkit's `MapMask` convention: pixel column c covers
+    /// x ∈ [c·0.1, (c+1)·0.1) and row r covers y ∈ [2h − (r+1)·0.1, 2h − r·0.1) (row 0 is north).
     pub fn map_png(&self) -> Vec<u8> {
+        use rayon::prelude::*;
         let h = self.config.half_extent_m;
-        let res = 0.5;
-        let n = (2.0 * h / res) as u32;
-        let mut img = image::RgbImage::new(n, n);
-        for (c, r, px) in img.enumerate_pixels_mut() {
-            let x = -h + (c as f64 + 0.5) * res;
+        let res = MAP_RESOLUTION_M;
+        let n = (2.0 * h / res).round() as usize;
+        let mut mask = vec![0u8; n * n];
+        mask.par_chunks_mut(n).enumerate().for_each(|(r, row)| {
             let y = h - (r as f64 + 0.5) * res;
-            let in_building = self.buildings.iter().any(|b| b.footprint.contains(x, y));
-            *px = image::Rgb(if in_building {
-                [200, 60, 60]
-            } else {
-                match self.surface_at(x, y) {
-                    Surface::Asphalt | Surface::MarkingWhite | Surface::MarkingYellow => {
-                        [90, 90, 90]
-                    }
-                    Surface::Kerb | Surface::Sidewalk => [190, 190, 170],
-                    Surface::Lot => [120, 120, 150],
-                    Surface::Grass => [80, 150, 70],
-                }
-            });
-        }
+            for (c, px) in row.iter_mut().enumerate() {
+                let x = -h + (c as f64 + 0.5) * res;
+                let surface = self.surface_at(x, y);
+                let lot = self.lots.iter().any(|l| l.area.contains(x, y));
+                let drivable = matches!(surface, Surface::Asphalt | Surface::Lot)
+                    || (matches!(surface, Surface::MarkingWhite | Surface::MarkingYellow)
+                        && (lot
+                            || self.roads.iter().any(|road| {
+                                road.local(x, y).1.abs() <= road.carriage_half_width()
+                            })));
+                *px = if drivable { 255 } else { 0 };
+            }
+        });
         let mut out = Vec::new();
-        // Encoding an in-memory RGB image into a Vec cannot fail.
-        let _ = img.write_to(
-            &mut std::io::Cursor::new(&mut out),
-            image::ImageOutputFormat::Png,
-        );
+        // Encoding an in-memory grey image into a Vec cannot fail.
+        if let Some(img) = image::GrayImage::from_raw(n as u32, n as u32, mask) {
+            let _ = img.write_to(
+                &mut std::io::Cursor::new(&mut out),
+                image::ImageOutputFormat::Png,
+            );
+        }
         out
+    }
+
+    /// Offset from world to dataset coordinates, (h, h, 0): the dataset's global frame has its
+    /// origin at the south-west corner of the world, as nuScenes maps do.
+    pub fn dataset_offset(&self) -> Vec3 {
+        [self.config.half_extent_m, self.config.half_extent_m, 0.0]
     }
 
     /// Meshes of the buildings and trees (lit, flat-shaded).

@@ -59,10 +59,11 @@ impl Preprocess {
     }
 
     /// The setting for W×H originals with a 480×224 output: s = 480 / W, top_crop =
-    /// max(0, round(H·s) − 224) (1600×900 → 0.3, 46).
+    /// max(0, ⌊H·s⌋ − 224), the resized height `resize_dims` gives, so the crop never runs past
+    /// the image (1600×900 → 0.3, 46).
     pub fn for_original(width: u32, height: u32) -> Preprocess {
         let s = 480.0 / width.max(1) as f64;
-        let top = ((height as f64 * s).round() - 224.0).max(0.0);
+        let top = ((height as f64 * s).floor() - 224.0).max(0.0);
         Preprocess {
             final_width: 480,
             final_height: 224,
