@@ -3,6 +3,7 @@
 mod demo;
 mod link;
 mod metrics;
+mod model;
 mod output;
 mod plot;
 mod scene;
@@ -46,6 +47,9 @@ enum Command {
     /// inspect, draw, and export BEV ground truth.
     #[command(subcommand)]
     Scene(scene::SceneCommand),
+    /// The perception model: architecture presets (Swin nano … swin-l) and parameter counts.
+    #[command(subcommand)]
+    Model(model::ModelCommand),
 }
 
 fn main() -> ExitCode {
@@ -56,6 +60,7 @@ fn main() -> ExitCode {
         Command::Sparsify(args) => sparsify::run(&args),
         Command::Metrics(args) => metrics::run(&args),
         Command::Scene(cmd) => scene::run(cmd),
+        Command::Model(cmd) => model::run(cmd),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

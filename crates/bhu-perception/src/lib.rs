@@ -1,0 +1,14 @@
+//! bhu's ground-server perception models, on burn 0.22 (see `FRAMEWORK.md`).
+//!
+//! This first increment holds the Swin Transformer backbone ([`swin`]). The MaskDINO pixel
+//! decoder, lift-splat, fusion, temporal decoder and losses follow.
+//!
+//! Devices: the model code is device-agnostic; `burn::tensor::Device::flex()` is the CPU, the
+//! `gpu` feature enables burn's Vulkan backend and `cuda` its CUDA backend.
+
+pub mod swin;
+
+pub use swin::{SwinBackbone, SwinConfig, SwinConfigError};
+
+/// The device type of the models (burn's): `Device::flex()` is the CPU.
+pub use burn::tensor::Device;
