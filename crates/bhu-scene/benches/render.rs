@@ -16,7 +16,12 @@ fn views(c: &mut Criterion) {
         cfg.rig.height = h;
         cfg.arrival_rate_per_lane = Some(0.12);
         let mut g = SceneGenerator::new(cfg, 1, 0);
-        let sample = g.next_sample();
+        let mut sample = g.next_sample();
+        // Records are in dataset coordinates (world + offset); the renderer works in the world.
+        let offset = g.world.dataset_offset();
+        for b in &mut sample.record.boxes {
+            b.center = bhu_scene::geometry::sub(b.center, offset);
+        }
         let mips = GroundMips::new(&g.world.ground);
         let static_mesh = g.world.static_mesh();
         let mut dynamic = Mesh::default();

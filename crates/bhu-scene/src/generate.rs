@@ -304,10 +304,53 @@ mod tests {
             }
         }
         assert!(s0.record.boxes.iter().any(|b| b.visibility > 0.5));
+
         assert!(s0
             .record
             .boxes
             .iter()
             .all(|b| (0.0..=1.0).contains(&b.visibility)));
+    }
+
+    #[test]
+    fn boxes_project_onto_their_vehicles() {
+        // Records are in dataset coordinates: a fully visible box, moved back into the world,
+        // projects (roof centre) onto its own vehicle in the id buffer of some view.
+        let mut cfg = SceneConfig::default();
+        cfg.rig.width = 640;
+        cfg.rig.height = 360;
+        cfg.samples = 1;
+        cfg.arrival_rate_per_lane = Some(0.12);
+        let mut g = SceneGenerator::new(cfg, 11, 0);
+        let offset = g.world.dataset_offset();
+        let cams = g.cameras();
+        let s = g.next_sample();
+        let mut checked = 0;
+        for b in s.record.boxes.iter().filter(|b| b.visibility >= 0.99) {
+            let roof = [
+                b.center[0] - offset[0],
+                b.center[1] - offset[1],
+                b.size[2] * 0.99,
+            ];
+            let hit = s.views.iter().zip(&cams).any(|(view, cam)| {
+                let pc = cam.camera_to_world.inverse().apply(roof);
+                cam.intrinsics.project(pc).is_some_and(|(u, v)| {
+                    let (c, r) = (u.round(), v.round());
+                    c >= 0.0
+                        && r >= 0.0
+                        && (c as usize) < view.width
+                        && (r as usize) < view.height
+                        && view.ids[r as usize * view.width + c as usize]
+                            == crate::mesh::ObjectKind::Vehicle(b.instance).id()
+                })
+            });
+            assert!(
+                hit,
+                "instance {} is fully visible but not where its box is",
+                b.instance
+            );
+            checked += 1;
+        }
+        assert!(checked > 3, "only {checked} fully visible boxes");
     }
 }
