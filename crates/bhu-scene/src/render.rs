@@ -610,6 +610,25 @@ mod tests {
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
 
+    /// A view without vehicle shadows and with neutral photometry.
+    fn plain(
+        world: &World,
+        mips: &GroundMips,
+        static_mesh: &Mesh,
+        dynamic: &Mesh,
+        cam: &Camera,
+    ) -> RenderOutput {
+        render(
+            world,
+            mips,
+            static_mesh,
+            dynamic,
+            &[],
+            cam,
+            Photometry::default(),
+        )
+    }
+
     fn top_down(width: u32, height: u32, altitude: f64) -> Camera {
         // Looking straight down: camera z = −world z, camera x = world x, camera y = −world y.
         let r = [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]];
@@ -627,15 +646,7 @@ mod tests {
         let mips = GroundMips::new(&world.ground);
         let cam = top_down(64, 48, 50.0);
         let empty = Mesh::default();
-        let out = render(
-            &world,
-            &mips,
-            &empty,
-            &empty,
-            &[],
-            &cam,
-            Photometry::default(),
-        );
+        let out = plain(&world, &mips, &empty, &empty, &cam);
         // Every pixel sees the ground at camera depth 50 m (looking straight down).
         assert!(out.inv_depth.iter().all(|&d| (d - 0.02).abs() < 1e-6));
         assert!(out.ids.iter().all(|&i| i == ObjectKind::Ground.id()));
@@ -649,7 +660,7 @@ mod tests {
             &world.lighting,
             ObjectKind::Vehicle(7),
         );
-        let out = render(&world, &mips, &empty, &m, &[], &cam, Photometry::default());
+        let out = plain(&world, &mips, &empty, &m, &cam);
         let centre = 24 * 64 + 32;
         assert_eq!(out.ids[centre], ObjectKind::Vehicle(7).id());
         assert!((out.inv_depth[centre] - 1.0 / 40.0).abs() < 1e-6);
@@ -708,15 +719,7 @@ mod tests {
             visibility: 0.0,
         };
         let empty = Mesh::default();
-        let out = render(
-            &world,
-            &mips,
-            &empty,
-            &empty,
-            &[],
-            &cam,
-            Photometry::default(),
-        );
+        let out = plain(&world, &mips, &empty, &empty, &cam);
         assert_eq!(
             box_visibility(&out, &cam, std::slice::from_ref(&b)),
             vec![1.0]
@@ -731,15 +734,7 @@ mod tests {
             &world.lighting,
             ObjectKind::Building,
         );
-        let out = render(
-            &world,
-            &mips,
-            &roof,
-            &empty,
-            &[],
-            &cam,
-            Photometry::default(),
-        );
+        let out = plain(&world, &mips, &roof, &empty, &cam);
         assert_eq!(box_visibility(&out, &cam, &[b]), vec![0.0]);
     }
 }
