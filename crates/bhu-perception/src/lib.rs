@@ -6,7 +6,9 @@
 //! Devices: the model code is device-agnostic; `burn::tensor::Device::flex()` is the CPU, the
 //! `gpu` feature enables burn's Vulkan backend and `cuda` its CUDA backend.
 
+pub mod loss;
 pub mod swin;
+pub mod temporal;
 
 pub use swin::{SwinBackbone, SwinConfig, SwinConfigError};
 
