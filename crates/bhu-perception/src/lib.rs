@@ -8,7 +8,9 @@
 
 pub mod interp;
 pub mod lift;
+pub mod loss;
 pub mod swin;
+pub mod temporal;
 
 pub use swin::{SwinBackbone, SwinConfig, SwinConfigError};
 
