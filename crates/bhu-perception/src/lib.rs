@@ -6,6 +6,8 @@
 //! Devices: the model code is device-agnostic; `burn::tensor::Device::flex()` is the CPU, the
 //! `gpu` feature enables burn's Vulkan backend and `cuda` its CUDA backend.
 
+pub mod deform;
+pub mod pixel_decoder;
 pub mod swin;
 
 pub use swin::{SwinBackbone, SwinConfig, SwinConfigError};
