@@ -6,9 +6,11 @@
 //! Devices: the model code is device-agnostic; `burn::tensor::Device::flex()` is the CPU, the
 //! `gpu` feature enables burn's Vulkan backend and `cuda` its CUDA backend.
 
+pub mod deform;
 pub mod interp;
 pub mod lift;
 pub mod loss;
+pub mod pixel_decoder;
 pub mod swin;
 pub mod temporal;
 
