@@ -18,14 +18,23 @@ Same architecture as the Rust side (see /work/wt/SPEC.md of the session that wro
   → PowerBEV losses (top-k weighted CE + discounted L1 flow + uncertainty weights).
 
 Usage:
-  python3 reference/perception_torch.py --bench --threads 2 --repeats 5
-  python3 reference/perception_torch.py --params [--backbone large --decoder swin_l ...]
+  python3 reference/perception_torch.py --bench --threads 2 --repeats 5   # or bench_train_step.sh
+  python3 reference/perception_torch.py --params [--backbone large --decoder swin_l \
+      --temporal powerbev --bev-channels 64]
+  python3 reference/perception_torch.py --check   # splat, deformable-attention core, geometry, shapes
+
+--bench prints per-stage forward times (backbone, pixel_decoder, lift_splat = lift head + splat,
+temporal, loss), backward, optimizer (grad-norm clip 5 + AdamW lr 3e-4), the whole step and its
+process CPU time (step_cpu), median and minimum over the repeats after one warm-up, then one JSON
+line. Inputs: random images, random 0/1 segmentation targets, random flow with 255 (ignore) on
+background pixels; torch.manual_seed(0). BatchNorm in training mode (batch statistics).
 
 Only torch and numpy are needed. Everything runs on the CPU.
 """
 
 import argparse
 import json
+import os
 import math
 import statistics
 import sys
@@ -817,6 +826,7 @@ def bench(args):
 
     def step():
         times = {}
+        cpu_a = time.process_time()
         t_a = time.perf_counter()
         feats = model.backbone(images)
         t_b = time.perf_counter()
@@ -836,6 +846,7 @@ def bench(args):
         torch.nn.utils.clip_grad_norm_(model.parameters(), 5.0)
         opt.step()
         t_h = time.perf_counter()
+        times["step_cpu"] = time.process_time() - cpu_a
         times.update(backbone=t_b - t_a, pixel_decoder=t_c - t_b, lift_splat=t_d - t_c,
                      temporal=t_e - t_d, loss=t_f - t_e, forward=t_f - t_a, backward=t_g - t_f,
                      optimizer=t_h - t_g, step=t_h - t_a)
@@ -860,6 +871,9 @@ def bench(args):
                        image=[hgt, wid], bev=[grid.rows, grid.cols], res_m=grid.res),
         "splat_index": dict(entries=index.entries, pairs=index.pairs, build_s=round(index_s, 3)),
         "median_s": {k: round(v, 4) for k, v in med.items()},
+        # The fastest repeat per stage: closer to an idle machine's time when others share the CPU.
+        "min_s": {k: round(min(r[k] for r in runs), 4) for k in runs[0]},
+        "load_avg_1m": round(os.getloadavg()[0], 2),
         "losses": [round(x, 4) for x in losses],
         "params_total": model.param_counts()["parts"]["total"],
     }
