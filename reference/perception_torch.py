@@ -984,7 +984,29 @@ def self_check():
         print(f"{'ok ' if good else 'BAD'} UAV {ui}: {pix.size} in-grid entries, "
               f"{np.unique(pix).size}/{56 * 120} pixels; round-trip error ≤ {err.max():.2f} px "
               f"(tol ≥ {tol.min():.2f} px); scene centre at image ({c0[0] / c0[2]:.1f}, {c0[1] / c0[2]:.1f})")
-    # 4. Shapes of the nano model on one image.
+    # 4. Losses against the NumPy golden reference of the Rust loss tests
+    #    (reference/loss_reference.py, when it sits beside this file).
+    try:
+        import importlib.util
+        import os.path
+        path = os.path.join(os.path.dirname(os.path.abspath(__file__)), "loss_reference.py")
+        spec = importlib.util.spec_from_file_location("loss_reference", path)
+        ref_mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(ref_mod)
+    except (FileNotFoundError, OSError):
+        print("skip loss vs loss_reference.py (not beside this file)")
+    else:
+        loss_fn = PowerBevLoss().double()
+        lg, lb = ref_mod.seg_inputs(2, 3, 2, 5, 7)
+        fp, ft = ref_mod.flow_inputs(2, 3, 5, 7)
+        with torch.no_grad():
+            loss_fn.segmentation_weight.fill_(0.3)
+            loss_fn.flow_weight.fill_(-0.2)
+            tot, _ = loss_fn(torch.tensor(lg), torch.tensor(fp), torch.tensor(lb)[:, :, None], torch.tensor(ft))
+        want = ref_mod.total(ref_mod.segmentation_loss(lg, lb, [1.0, 2.0], 0.25, 0.95),
+                             ref_mod.flow_loss(fp, ft, 0.95, "l1"), 0.3, -0.2)
+        report("loss vs loss_reference.py", abs(tot.item() - want) / abs(want), 1e-12)
+    # 5. Shapes of the nano model on one image.
     model = PerceptionModel()
     feats = model.backbone(torch.randn(1, 3, 224, 480))
     shapes = [tuple(x.shape) for x in feats]
