@@ -471,6 +471,15 @@ def synthetic_rig(uavs=4, altitude_m=50.0, radius_m=40.0, pitch_deg=50.0, hfov_d
     return cams
 
 
+def rig_for(camera, uavs):
+    """`bhu`: the 1600×900 rig through bhu's air_co_pred preprocessing (fx = fy = 240,
+    cx = 239.85, cy = 88.85); `centred`: a camera rendered at 480×224 directly (fx = fy = 240,
+    cx = 239.5, cy = 111.5)."""
+    if camera == "bhu":
+        return synthetic_rig(uavs=uavs)
+    return synthetic_rig(uavs=uavs, orig_wh=(480, 224), resize_scale=1.0, top_crop=0)
+
+
 def lift_plan(k, cam_to_bev, feat_h, feat_w, stride, grid, h_min=0.0, h_max=5.0, bins=100,
               z_bounds=(-10.0, 10.0)):
     """Ground-prior bins: bin d at height h_d = h_min + (d + ½)Δh; the point is the pixel ray's
@@ -815,7 +824,7 @@ def bench(args):
     model.train()
     grid = BevGrid()
     t0 = time.perf_counter()
-    index = build_splat_index(b, t, synthetic_rig(uavs=u), (hgt // 4, wid // 4), 4, args.bins, grid)
+    index = build_splat_index(b, t, rig_for(args.camera, u), (hgt // 4, wid // 4), 4, args.bins, grid)
     index_s = time.perf_counter() - t0
     opt = torch.optim.AdamW(model.parameters(), lr=3e-4, weight_decay=args.weight_decay)
 
@@ -866,7 +875,7 @@ def bench(args):
         "framework": f"pytorch {torch.__version__}",
         "threads": args.threads,
         "repeats": args.repeats,
-        "config": dict(backbone=args.backbone, decoder=args.decoder, temporal=args.temporal,
+        "config": dict(camera=args.camera, backbone=args.backbone, decoder=args.decoder, temporal=args.temporal,
                        bins=args.bins, bev_channels=args.bev_channels, batch=b, frames=t, uavs=u,
                        image=[hgt, wid], bev=[grid.rows, grid.cols], res_m=grid.res),
         "splat_index": dict(entries=index.entries, pairs=index.pairs, build_s=round(index_s, 3)),
@@ -1039,6 +1048,8 @@ def main():
     ap.add_argument("--bev-channels", type=int, default=16)
     ap.add_argument("--frames", type=int, default=3)
     ap.add_argument("--uavs", type=int, default=4)
+    ap.add_argument("--camera", default="bhu", choices=["bhu", "centred"],
+                    help="synthetic camera: bhu's 1600×900 rig + preprocessing, or a centred 480×224 one")
     ap.add_argument("--weight-decay", type=float, default=1e-7,
                     help="AdamW weight decay (PowerBEV's OPTIMIZER.WEIGHT_DECAY 1e-7)")
     args = ap.parse_args()
