@@ -855,10 +855,11 @@ def bench(args):
         torch.nn.utils.clip_grad_norm_(model.parameters(), 5.0)
         opt.step()
         t_h = time.perf_counter()
-        times["step_cpu"] = time.process_time() - cpu_a
         times.update(backbone=t_b - t_a, pixel_decoder=t_c - t_b, lift_splat=t_d - t_c,
                      temporal=t_e - t_d, loss=t_f - t_e, forward=t_f - t_a, backward=t_g - t_f,
                      optimizer=t_h - t_g, step=t_h - t_a)
+        # Process CPU seconds of the step: ≈ threads × step on an idle machine.
+        times["step_cpu"] = time.process_time() - cpu_a
         return times, loss.item()
 
     runs = []
@@ -886,9 +887,9 @@ def bench(args):
         "losses": [round(x, 4) for x in losses],
         "params_total": model.param_counts()["parts"]["total"],
     }
-    print("| stage | median s |\n|---|---|")
+    print("| stage | median s | min s |\n|---|---|---|")
     for k, v in med.items():
-        print(f"| {k} | {v:.3f} |")
+        print(f"| {k} | {v:.3f} | {result['min_s'][k]:.3f} |")
     print(json.dumps(result))
 
 
