@@ -8,6 +8,7 @@ mod output;
 mod plot;
 mod scene;
 mod sparsify;
+mod train;
 
 use clap::{Parser, Subcommand};
 
@@ -50,6 +51,11 @@ enum Command {
     /// The perception model: architecture presets (Swin nano … swin-l) and parameter counts.
     #[command(subcommand)]
     Model(model::ModelCommand),
+    /// Train the perception model (AdamW, seeded, exact --resume) on a nuScenes-format dataset.
+    Train(train::TrainArgs),
+    /// Evaluate a trained model on the val split: IoU, VPQ, PQ, SQ, RQ and uplink bits, at any
+    /// κ and UAV subset.
+    Eval(train::EvalArgs),
 }
 
 fn main() -> ExitCode {
@@ -61,6 +67,8 @@ fn main() -> ExitCode {
         Command::Metrics(args) => metrics::run(&args),
         Command::Scene(cmd) => scene::run(cmd),
         Command::Model(cmd) => model::run(cmd),
+        Command::Train(args) => train::run_train(&args),
+        Command::Eval(args) => train::run_eval(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,11 +1,14 @@
 //! `bhu model`: the perception model's architecture and parameter counts.
 
 use crate::output::print_json;
-use anyhow::Result;
+use anyhow::{bail, Context, Result};
+use bhu_perception::config::PerceptionConfig;
+use bhu_perception::model::materialised_param_count;
 use bhu_perception::swin::{SwinConfig, PRESETS};
 use bhu_perception::Device;
 use clap::{Args, Subcommand};
 use serde_json::json;
+use std::path::PathBuf;
 
 /// Subcommands of `bhu model`.
 #[derive(Subcommand, Debug)]
@@ -20,8 +23,12 @@ pub enum ModelCommand {
 #[derive(Args, Debug)]
 pub struct InfoArgs {
     /// Model preset: nano, tiny (swin-t), small (swin-s), base (swin-b), large (swin-l).
+    #[arg(long, required_unless_present = "config")]
+    preset: Option<String>,
+    /// A model configuration (TOML) applied over the preset (its own `preset` key, if any, must
+    /// agree with --preset).
     #[arg(long)]
-    preset: String,
+    config: Option<PathBuf>,
     /// Print one JSON object {preset, backbone_params, pixel_decoder_params, total_params,
     /// trainable_params} instead of the per-module table.
     #[arg(long)]
@@ -35,61 +42,108 @@ pub fn run(cmd: ModelCommand) -> Result<()> {
     }
 }
 
+/// The configuration of `--preset` / `--config`.
+fn config_of(args: &InfoArgs) -> Result<PerceptionConfig> {
+    let preset = args.preset.as_deref().map(str::to_ascii_lowercase);
+    match (&args.config, &preset) {
+        (None, Some(p)) => Ok(PerceptionConfig::preset(p)?),
+        (Some(path), _) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("reading {}", path.display()))?;
+            let mut table: toml::Table = text
+                .parse()
+                .with_context(|| format!("{}: not valid TOML", path.display()))?;
+            if let Some(p) = &preset {
+                match table.get("preset") {
+                    Some(toml::Value::String(q)) if q.to_ascii_lowercase() != *p => bail!(
+                        "{} says preset = {q:?} but --preset is {p:?}",
+                        path.display()
+                    ),
+                    _ => {
+                        table.insert("preset".into(), toml::Value::String(p.clone()));
+                    }
+                }
+            }
+            PerceptionConfig::from_toml(&toml::to_string(&table)?)
+                .with_context(|| format!("{}", path.display()))
+        }
+        (None, None) => bail!("give --preset NAME or --config FILE"),
+    }
+}
+
 fn info(args: &InfoArgs) -> Result<()> {
-    let cfg = SwinConfig::preset(&args.preset)?;
-    cfg.validate()?;
+    let cfg = config_of(args)?;
     let device = Device::flex();
-    let backbone = cfg.init(&device);
+    let model = cfg.init(&device)?;
     // Counted from the materialised parameter tensors (this initialises every parameter).
-    let backbone_params = backbone.initialised_param_count();
+    let backbone_params = model.backbone.initialised_param_count();
     anyhow::ensure!(
-        backbone_params == backbone.param_count(),
+        backbone_params == model.backbone.param_count(),
         "internal error: materialised parameters ({backbone_params}) differ from the module's \
          parameter shapes ({})",
-        backbone.param_count()
+        model.backbone.param_count()
     );
-    // The pixel decoder is not built yet: it contributes no parameters so far.
-    let pixel_decoder_params = 0usize;
-    let total = backbone_params + pixel_decoder_params;
-    // Nothing is frozen yet: every parameter is trainable.
+    let parts = model.param_breakdown();
+    let part = |name: &str| parts.iter().find(|p| p.0 == name).map_or(0, |p| p.1);
+    let pixel_decoder_params = part("pixel_decoder");
+    let total = materialised_param_count(&model);
+    anyhow::ensure!(
+        total == parts.iter().map(|p| p.1).sum::<usize>(),
+        "internal error: the parts' parameters do not add up to the model's ({total})"
+    );
+    // Nothing is frozen: every parameter is trainable.
     let trainable = total;
     if args.json {
         return print_json(&json!({
-            "preset": args.preset.to_ascii_lowercase(),
+            "preset": args.preset.as_deref().map_or(cfg.preset.clone(), str::to_ascii_lowercase),
             "backbone_params": backbone_params,
             "pixel_decoder_params": pixel_decoder_params,
             "total_params": total,
             "trainable_params": trainable,
         }));
     }
+    let b = &cfg.backbone;
     println!(
         "preset {}: Swin backbone, embed {}, depths {:?}, heads {:?}, window {}, patch {}, MLP ratio {}",
-        args.preset.to_ascii_lowercase(),
-        cfg.embed_dim,
-        cfg.depths,
-        cfg.num_heads,
-        cfg.window_size,
-        cfg.patch_size,
-        cfg.mlp_ratio
+        cfg.preset, b.embed_dim, b.depths, b.num_heads, b.window_size, b.patch_size, b.mlp_ratio
+    );
+    let p = &cfg.pixel_decoder;
+    println!(
+        "pixel decoder: d_model {}, {} encoder layers, {} heads, {} points, FFN {}, mask_dim {}, {} levels",
+        p.d_model, p.encoder_layers, p.heads, p.points, p.dim_feedforward, p.mask_dim, p.total_levels
     );
     println!(
-        "{:<14} {:>8} {:>7} {:>14}",
+        "lift: {:?}, {} BEV channels; temporal: features {:?}, {} blocks; range {}",
+        cfg.lift.bins,
+        cfg.lift.bev_channels,
+        cfg.temporal.num_features,
+        cfg.temporal.num_blocks,
+        cfg.range
+    );
+    println!(
+        "{:<22} {:>8} {:>7} {:>14}",
         "module", "channels", "stride", "parameters"
     );
-    for (name, n) in backbone.param_breakdown() {
-        let (channels, stride) = describe(&cfg, &name);
-        println!("{name:<14} {channels:>8} {stride:>7} {n:>14}");
+    for (name, n) in model.backbone.param_breakdown() {
+        let (channels, stride) = describe(b, &name);
+        println!(
+            "{:<22} {channels:>8} {stride:>7} {n:>14}",
+            format!("backbone.{name}")
+        );
     }
-    println!(
-        "{:<14} {:>8} {:>7} {:>14}",
-        "backbone", "", "", backbone_params
-    );
-    println!(
-        "{:<14} {:>8} {:>7} {:>14}  (not built yet)",
-        "pixel_decoder", "", "", pixel_decoder_params
-    );
-    println!("{:<14} {:>8} {:>7} {:>14}", "total", "", "", total);
-    println!("{:<14} {:>8} {:>7} {:>14}", "trainable", "", "", trainable);
+    for (name, n) in model.pixel_decoder.param_breakdown() {
+        println!(
+            "{:<22} {:>8} {:>7} {n:>14}",
+            format!("pixel_decoder.{name}"),
+            "",
+            ""
+        );
+    }
+    for (name, n) in &parts {
+        println!("{:<22} {:>8} {:>7} {n:>14}", format!("= {name}"), "", "");
+    }
+    println!("{:<22} {:>8} {:>7} {:>14}", "total", "", "", total);
+    println!("{:<22} {:>8} {:>7} {:>14}", "trainable", "", "", trainable);
     println!("(known presets: {})", PRESETS.join(", "));
     Ok(())
 }

@@ -6,13 +6,20 @@
 //! Devices: the model code is device-agnostic; `burn::tensor::Device::flex()` is the CPU, the
 //! `gpu` feature enables burn's Vulkan backend and `cuda` its CUDA backend.
 
+pub mod checkpoint;
+pub mod config;
+pub mod data;
 pub mod deform;
+pub mod eval;
 pub mod interp;
 pub mod lift;
 pub mod loss;
+pub mod model;
+pub mod params;
 pub mod pixel_decoder;
 pub mod swin;
 pub mod temporal;
+pub mod train;
 
 pub use swin::{SwinBackbone, SwinConfig, SwinConfigError};
 

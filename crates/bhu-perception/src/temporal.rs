@@ -506,33 +506,6 @@ impl TemporalDecoder {
     }
 }
 
-/// Counts float parameters except BatchNorm running statistics (visited like parameters).
 fn trainable_params<M: Module>(m: &M) -> usize {
-    struct Count {
-        path: Vec<String>,
-        n: usize,
-    }
-    impl burn::module::ModuleVisitor for Count {
-        fn enter_module(&mut self, name: &str, _container: &str) {
-            self.path.push(name.to_string());
-        }
-        fn exit_module(&mut self, _name: &str, _container: &str) {
-            self.path.pop();
-        }
-        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
-            let running = matches!(
-                self.path.last().map(String::as_str),
-                Some("running_mean" | "running_var")
-            );
-            if !running {
-                self.n += param.lazy_shape().num_elements();
-            }
-        }
-    }
-    let mut c = Count {
-        path: Vec::new(),
-        n: 0,
-    };
-    m.visit(&mut c);
-    c.n
+    crate::params::parameter_count(m, crate::params::Count::Shapes)
 }

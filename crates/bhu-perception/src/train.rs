@@ -1,0 +1,515 @@
+//! Training (`bhu train`): AdamW with decoupled weight decay, global gradient-norm clipping,
+//! seeded initialisation and data order, per-epoch validation, SafeTensors checkpoints and an
+//! exact `--resume`.
+//!
+//! Exactness of resume: the model has no random layers (no dropout / drop-path), the data order
+//! of epoch e is a permutation drawn from `(seed, e)` alone, parameter ids are positional
+//! ([`crate::checkpoint::renumber_params`]) so the saved AdamW state (burnpack) re-attaches to
+//! the reloaded weights, and a checkpoint records the epoch and the step within it. Continuing
+//! from a checkpoint therefore replays exactly the steps the uninterrupted run would take.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use burn::module::{Module, ModuleVisitor, Param};
+use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer, OptimizerRecord};
+use burn::tensor::{Device, Tensor};
+use rand::seq::SliceRandom;
+use rand::SeedableRng;
+use serde::{Deserialize, Serialize};
+
+use bhu_scene::nuscenes::{Dataset, Sequence, Split};
+
+use crate::checkpoint::{load_safetensors, renumber_params, save_safetensors};
+use crate::config::PerceptionConfig;
+use crate::data::{Example, ExampleBuilder};
+use crate::eval::{evaluate, EvalOptions, EvalReport};
+use crate::model::{make_batch, BhuModel};
+
+/// Errors of a training run.
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    /// Anything wrong with the inputs, named.
+    #[error("{0}")]
+    Invalid(String),
+    /// File system.
+    #[error("{path}: {message}")]
+    Io {
+        /// The path.
+        path: String,
+        /// What failed.
+        message: String,
+    },
+}
+
+fn io_err(path: &Path, e: impl std::fmt::Display) -> TrainError {
+    TrainError::Io {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    }
+}
+
+/// What a checkpoint records besides the weights and the optimiser state.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainState {
+    /// Epochs completed before the current one.
+    pub epoch: usize,
+    /// Steps completed within `epoch`.
+    pub step_in_epoch: usize,
+    /// Optimiser steps so far.
+    pub global_step: usize,
+    /// Seed of the run.
+    pub seed: u64,
+}
+
+/// One row of `metrics.csv`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct EpochRow {
+    /// Epoch (1-based).
+    pub epoch: usize,
+    /// Optimiser steps so far.
+    pub global_step: usize,
+    /// Mean total training loss over the epoch's steps (of this process).
+    pub train_loss: f64,
+    /// Mean segmentation term.
+    pub train_seg_loss: f64,
+    /// Mean flow term.
+    pub train_flow_loss: f64,
+    /// Validation vehicle IoU.
+    pub val_iou: f64,
+    /// Validation VPQ (temporally consistent PQ).
+    pub val_vpq: f64,
+    /// Wall time of the epoch, seconds.
+    pub seconds: f64,
+}
+
+/// One optimiser step as reported to the observer.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepReport {
+    /// Epoch (0-based).
+    pub epoch: usize,
+    /// Step within the epoch (1-based, after it).
+    pub step_in_epoch: usize,
+    /// Steps per epoch.
+    pub steps_per_epoch: usize,
+    /// Optimiser steps so far.
+    pub global_step: usize,
+    /// Total loss.
+    pub loss: f64,
+    /// Segmentation term (weighted).
+    pub seg_loss: f64,
+    /// Flow term (weighted).
+    pub flow_loss: f64,
+    /// Gradient norm before clipping.
+    pub grad_norm: f64,
+}
+
+/// Progress callbacks (the CLI draws bars and plots).
+pub trait TrainObserver {
+    /// After every optimiser step.
+    fn on_step(&mut self, _step: &StepReport) {}
+    /// While validating: sequences done of total.
+    fn on_validation(&mut self, _done: usize, _total: usize) {}
+    /// After every epoch's validation.
+    fn on_epoch(&mut self, _row: &EpochRow, _report: &EvalReport) {}
+}
+
+/// An observer that does nothing.
+pub struct Quiet;
+impl TrainObserver for Quiet {}
+
+/// Files of a run directory.
+pub struct RunPaths {
+    /// The directory.
+    pub dir: PathBuf,
+}
+
+impl RunPaths {
+    /// The configuration the run trains (written at the start).
+    pub fn config(&self) -> PathBuf {
+        self.dir.join("config.toml")
+    }
+    /// Latest weights.
+    pub fn model(&self) -> PathBuf {
+        self.dir.join("model.safetensors")
+    }
+    /// Latest optimiser state (burnpack).
+    pub fn optimizer(&self) -> PathBuf {
+        self.dir.join("optimizer.bpk")
+    }
+    /// Latest progress state.
+    pub fn state(&self) -> PathBuf {
+        self.dir.join("state.json")
+    }
+    /// Per-epoch metrics.
+    pub fn metrics(&self) -> PathBuf {
+        self.dir.join("metrics.csv")
+    }
+    /// Per-step losses.
+    pub fn steps(&self) -> PathBuf {
+        self.dir.join("steps.csv")
+    }
+}
+
+/// Options of [`train`].
+pub struct TrainOptions {
+    /// The dataset root.
+    pub data: PathBuf,
+    /// The run directory.
+    pub out: PathBuf,
+    /// Continue the run in `out` from its last checkpoint.
+    pub resume: bool,
+    /// Stop (with a checkpoint) after this many optimiser steps in this process (None = run to
+    /// the end); used to test and demonstrate resume.
+    pub max_steps: Option<usize>,
+    /// The device (autodiff is enabled on it).
+    pub device: Device,
+}
+
+/// The order of the training sequences in epoch `epoch`.
+pub fn epoch_order(n: usize, seed: u64, epoch: usize) -> Vec<usize> {
+    let mut idx: Vec<usize> = (0..n).collect();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(
+        seed ^ (0x9e37_79b9_7f4a_7c15u64.wrapping_mul(epoch as u64 + 1)),
+    );
+    idx.shuffle(&mut rng);
+    idx
+}
+
+/// Scales all gradients by `min(1, max_norm / ‖g‖₂)` with ‖g‖₂ over every parameter together
+/// (PyTorch's `clip_grad_norm_`); returns ‖g‖₂ before clipping.
+pub fn clip_global_norm<M: Module>(module: &M, grads: &mut GradientsParams, max_norm: f64) -> f64 {
+    struct SumSq<'a> {
+        grads: &'a GradientsParams,
+        total: f64,
+    }
+    impl ModuleVisitor for SumSq<'_> {
+        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+            if let Some(g) = self.grads.get::<D>(param.id) {
+                self.total += g.powi_scalar(2).sum().into_scalar::<f32>() as f64;
+            }
+        }
+    }
+    struct Scale<'a> {
+        grads: &'a mut GradientsParams,
+        factor: f64,
+    }
+    impl ModuleVisitor for Scale<'_> {
+        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+            if let Some(g) = self.grads.remove::<D>(param.id) {
+                self.grads.register(param.id, g.mul_scalar(self.factor));
+            }
+        }
+    }
+    let mut s = SumSq { grads, total: 0.0 };
+    module.visit(&mut s);
+    let norm = s.total.sqrt();
+    if norm > max_norm {
+        let factor = max_norm / (norm + 1e-6);
+        module.visit(&mut Scale { grads, factor });
+    }
+    norm
+}
+
+fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), TrainError> {
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, bytes).map_err(|e| io_err(&tmp, e))?;
+    std::fs::rename(&tmp, path).map_err(|e| io_err(path, e))
+}
+
+fn save_checkpoint(
+    paths: &RunPaths,
+    model: &BhuModel,
+    optim: &ModuleOptimizer,
+    state: &TrainState,
+) -> Result<(), TrainError> {
+    // BatchNorm running statistics are kept per thread until synchronised (burn's
+    // `RunningState`); `valid()` merges them into the module, so the file holds the current
+    // values even in the middle of an epoch.
+    let _ = model.valid();
+    let tmp_model = paths.dir.join("model.safetensors.partial");
+    save_safetensors(model, &tmp_model).map_err(|e| TrainError::Invalid(e.to_string()))?;
+    let tmp_optim = paths.dir.join("optimizer.bpk.partial");
+    optim
+        .to_record()
+        .save(&tmp_optim)
+        .map_err(|e| io_err(&tmp_optim, format!("{e:?}")))?;
+    std::fs::rename(&tmp_model, paths.model()).map_err(|e| io_err(&paths.model(), e))?;
+    std::fs::rename(&tmp_optim, paths.optimizer()).map_err(|e| io_err(&paths.optimizer(), e))?;
+    let json = serde_json::to_vec_pretty(state).map_err(|e| io_err(&paths.state(), e))?;
+    write_atomic(&paths.state(), &json)
+}
+
+fn adamw(cfg: &PerceptionConfig) -> ModuleOptimizer {
+    AdamWConfig::new()
+        .with_epsilon(1e-8)
+        .with_weight_decay(cfg.train.weight_decay as f32)
+        .init()
+}
+
+/// Builds a fresh model with the run's seed and positional parameter ids.
+pub fn fresh_model(cfg: &PerceptionConfig, device: &Device) -> Result<BhuModel, TrainError> {
+    device.seed(cfg.train.seed);
+    let model = cfg
+        .init(device)
+        .map_err(|e| TrainError::Invalid(e.to_string()))?;
+    Ok(renumber_params(model))
+}
+
+/// Trains `cfg` on the dataset's train split, validating on its val split after every epoch.
+/// Returns the last epoch's validation report, or None when `max_steps` stopped the run first.
+pub fn train(
+    cfg: &PerceptionConfig,
+    opts: &TrainOptions,
+    observer: &mut dyn TrainObserver,
+) -> Result<Option<EvalReport>, TrainError> {
+    cfg.validate()
+        .map_err(|e| TrainError::Invalid(e.to_string()))?;
+    let paths = RunPaths {
+        dir: opts.out.clone(),
+    };
+    let device = opts.device.clone().autodiff();
+    let dataset = Dataset::open(&opts.data)
+        .map_err(|e| TrainError::Invalid(format!("{}: {e}", opts.data.display())))?;
+    let grid = cfg.grid().map_err(|e| TrainError::Invalid(e.to_string()))?;
+    let mut builder =
+        ExampleBuilder::new(&dataset, &cfg.train.uavs, grid, cfg.train.uplink.clone())
+            .map_err(|e| TrainError::Invalid(e.to_string()))?;
+    let mut train_seqs: Vec<Sequence> = builder
+        .sequences(Split::Train)
+        .map_err(|e| TrainError::Invalid(e.to_string()))?;
+    if cfg.train.max_train_sequences > 0 {
+        train_seqs = spread(train_seqs, cfg.train.max_train_sequences);
+    }
+    if train_seqs.is_empty() {
+        return Err(TrainError::Invalid(format!(
+            "{}: the train split has no sequence of 7 samples",
+            opts.data.display()
+        )));
+    }
+
+    let mut model = fresh_model(cfg, &device)?;
+    let mut optim = adamw(cfg);
+    let mut state = TrainState {
+        epoch: 0,
+        step_in_epoch: 0,
+        global_step: 0,
+        seed: cfg.train.seed,
+    };
+    if opts.resume {
+        let text = std::fs::read_to_string(paths.state()).map_err(|e| io_err(&paths.state(), e))?;
+        state = serde_json::from_str(&text).map_err(|e| io_err(&paths.state(), e))?;
+        if state.seed != cfg.train.seed {
+            return Err(TrainError::Invalid(format!(
+                "{}: the run was seeded {} but the configuration says {}",
+                paths.state().display(),
+                state.seed,
+                cfg.train.seed
+            )));
+        }
+        load_safetensors(&mut model, &paths.model())
+            .map_err(|e| TrainError::Invalid(e.to_string()))?;
+        let record = OptimizerRecord::load(paths.optimizer())
+            .map_err(|e| io_err(&paths.optimizer(), format!("{e:?}")))?;
+        optim = optim.load_record(record);
+        // Rows written after the checkpoint (a run killed between checkpoints) are replayed.
+        truncate_csv(&paths.steps(), |row| {
+            row.first()
+                .and_then(|v| v.parse::<usize>().ok())
+                .is_some_and(|step| step <= state.global_step)
+        })?;
+        truncate_csv(&paths.metrics(), |row| {
+            row.first()
+                .and_then(|v| v.parse::<usize>().ok())
+                .is_some_and(|epoch| epoch <= state.epoch)
+        })?;
+    } else {
+        if paths.dir.exists()
+            && std::fs::read_dir(&paths.dir)
+                .map_err(|e| io_err(&paths.dir, e))?
+                .next()
+                .is_some()
+        {
+            return Err(TrainError::Invalid(format!(
+                "{} is not empty: use --resume to continue that run, or another --out",
+                paths.dir.display()
+            )));
+        }
+        std::fs::create_dir_all(&paths.dir).map_err(|e| io_err(&paths.dir, e))?;
+        write_atomic(&paths.config(), cfg.to_toml().as_bytes())?;
+        write_atomic(
+            &paths.metrics(),
+            b"epoch,global_step,train_loss,train_seg_loss,train_flow_loss,val_iou,val_vpq,seconds\n",
+        )?;
+        write_atomic(
+            &paths.steps(),
+            b"global_step,epoch,loss,seg_loss,flow_loss,grad_norm\n",
+        )?;
+    }
+
+    let bs = cfg.train.batch_size;
+    let steps_per_epoch = train_seqs.len().div_ceil(bs);
+    let mut steps_this_process = 0usize;
+    let mut last_report = None;
+    while state.epoch < cfg.train.epochs {
+        let started = std::time::Instant::now();
+        let order = epoch_order(train_seqs.len(), cfg.train.seed, state.epoch);
+        for step in state.step_in_epoch..steps_per_epoch {
+            if opts.max_steps.is_some_and(|m| steps_this_process >= m) {
+                save_checkpoint(&paths, &model, &optim, &state)?;
+                return Ok(None);
+            }
+            let examples: Vec<Example> = order[step * bs..((step + 1) * bs).min(order.len())]
+                .iter()
+                .map(|&i| builder.build(&train_seqs[i]))
+                .collect::<Result<_, _>>()
+                .map_err(|e| TrainError::Invalid(e.to_string()))?;
+            let refs: Vec<&Example> = examples.iter().collect();
+            let batch =
+                make_batch(&refs, cfg, &device).map_err(|e| TrainError::Invalid(e.to_string()))?;
+            let out = model
+                .forward(&batch)
+                .map_err(|e| TrainError::Invalid(e.to_string()))?;
+            let terms = model.loss(&out, &batch);
+            let loss_value = terms.total.clone().into_scalar::<f32>() as f64;
+            if !loss_value.is_finite() {
+                return Err(TrainError::Invalid(format!(
+                    "the loss became {loss_value} at step {} (epoch {}): lower train.learning_rate",
+                    state.global_step + 1,
+                    state.epoch + 1
+                )));
+            }
+            let seg = terms.segmentation.clone().into_scalar::<f32>() as f64;
+            let flow = terms.flow.clone().into_scalar::<f32>() as f64;
+            let mut grads = GradientsParams::from_grads(terms.total.backward(), &model);
+            let grad_norm = clip_global_norm(&model, &mut grads, cfg.train.grad_clip_norm);
+            model = optim.step(cfg.train.learning_rate, model, grads);
+            state.step_in_epoch = step + 1;
+            state.global_step += 1;
+            steps_this_process += 1;
+            append_line(
+                &paths.steps(),
+                &format!(
+                    "{},{},{loss_value},{seg},{flow},{grad_norm}\n",
+                    state.global_step,
+                    state.epoch + 1
+                ),
+            )?;
+            observer.on_step(&StepReport {
+                epoch: state.epoch,
+                step_in_epoch: step + 1,
+                steps_per_epoch,
+                global_step: state.global_step,
+                loss: loss_value,
+                seg_loss: seg,
+                flow_loss: flow,
+                grad_norm,
+            });
+            let every = cfg.train.checkpoint_every_steps;
+            if every > 0 && state.global_step.is_multiple_of(every) {
+                save_checkpoint(&paths, &model, &optim, &state)?;
+            }
+        }
+        let report = evaluate(
+            &model.valid(),
+            cfg,
+            &dataset,
+            &EvalOptions {
+                uavs: cfg.train.uavs.clone(),
+                uplink: cfg.train.uplink.clone(),
+                max_sequences: cfg.train.max_val_sequences,
+                keep_predictions: 0,
+            },
+            &opts.device,
+            &mut |d, t| observer.on_validation(d, t),
+        )
+        .map_err(|e| TrainError::Invalid(e.to_string()))?;
+        // Epoch means from steps.csv, so a resumed epoch counts the steps of every process.
+        let [train_loss, train_seg_loss, train_flow_loss] =
+            epoch_means(&paths.steps(), state.epoch + 1)?;
+        let row = EpochRow {
+            epoch: state.epoch + 1,
+            global_step: state.global_step,
+            train_loss,
+            train_seg_loss,
+            train_flow_loss,
+            val_iou: report.iou,
+            val_vpq: report.vpq,
+            seconds: started.elapsed().as_secs_f64(),
+        };
+        append_line(
+            &paths.metrics(),
+            &format!(
+                "{},{},{},{},{},{},{},{:.1}\n",
+                row.epoch,
+                row.global_step,
+                row.train_loss,
+                row.train_seg_loss,
+                row.train_flow_loss,
+                row.val_iou,
+                row.val_vpq,
+                row.seconds
+            ),
+        )?;
+        observer.on_epoch(&row, &report);
+        state.epoch += 1;
+        state.step_in_epoch = 0;
+        save_checkpoint(&paths, &model, &optim, &state)?;
+        last_report = Some(report);
+    }
+    Ok(last_report)
+}
+
+/// Keeps `max` items spread evenly over the list (so a cap covers every scene).
+pub fn spread<T>(items: Vec<T>, max: usize) -> Vec<T> {
+    let n = items.len();
+    if max == 0 || n <= max {
+        return items;
+    }
+    let keep: std::collections::HashSet<usize> = (0..max).map(|k| k * n / max).collect();
+    items
+        .into_iter()
+        .enumerate()
+        .filter(|(i, _)| keep.contains(i))
+        .map(|(_, x)| x)
+        .collect()
+}
+
+/// Mean (loss, seg, flow) of the steps.csv rows of `epoch` (1-based).
+fn epoch_means(path: &Path, epoch: usize) -> Result<[f64; 3], TrainError> {
+    let text = std::fs::read_to_string(path).map_err(|e| io_err(path, e))?;
+    let mut sum = [0.0; 3];
+    let mut n = 0usize;
+    for line in text.lines().skip(1) {
+        let v: Vec<f64> = line.split(',').filter_map(|x| x.parse().ok()).collect();
+        if v.len() >= 5 && v[1] as usize == epoch {
+            for k in 0..3 {
+                sum[k] += v[2 + k];
+            }
+            n += 1;
+        }
+    }
+    Ok(sum.map(|s| s / n.max(1) as f64))
+}
+
+/// Keeps the header and the rows for which `keep` holds.
+fn truncate_csv(path: &Path, keep: impl Fn(&[&str]) -> bool) -> Result<(), TrainError> {
+    let text = std::fs::read_to_string(path).map_err(|e| io_err(path, e))?;
+    let mut out = String::new();
+    for (i, line) in text.lines().enumerate() {
+        let row: Vec<&str> = line.split(',').collect();
+        if i == 0 || keep(&row) {
+            out.push_str(line);
+            out.push('\n');
+        }
+    }
+    write_atomic(path, out.as_bytes())
+}
+
+fn append_line(path: &Path, line: &str) -> Result<(), TrainError> {
+    let mut f = std::fs::OpenOptions::new()
+        .append(true)
+        .open(path)
+        .map_err(|e| io_err(path, e))?;
+    f.write_all(line.as_bytes()).map_err(|e| io_err(path, e))
+}
