@@ -1,0 +1,214 @@
+//! End-to-end tests of `bhu train` and `bhu eval` on the hand-made fixture dataset with a tiny
+//! model: the run directory, the eval JSON contract, the uplink cost, pictures, clean failures.
+
+mod common;
+use common::{fails, ok, ok_json, tmp};
+
+/// Every part of the model present, every size tiny (a debug build trains it in seconds).
+const TINY: &str = r#"
+preset = "nano"
+[backbone]
+embed_dim = 8
+depths = [2, 1, 1, 1]
+num_heads = [1, 1, 1, 1]
+[pixel_decoder]
+d_model = 16
+encoder_layers = 1
+heads = 2
+points = 2
+dim_feedforward = 32
+mask_dim = 8
+group_norm_groups = 4
+[lift]
+bev_channels = 4
+bins = { kind = "ground", height_min_m = 0.0, height_max_m = 4.0, bins = 8 }
+[temporal]
+latent_dim = 8
+num_features = [4, 8]
+num_blocks = 1
+[train]
+epochs = 1
+[train.uplink]
+kappa = 0.25
+"#;
+
+#[test]
+fn train_then_eval_contract() {
+    let dir = tmp();
+    let data = dir.path().join("data");
+    bhu_scene::nuscenes::fixture::write_tiny_dataset(&data).unwrap();
+    let cfg = dir.path().join("tiny.toml");
+    std::fs::write(&cfg, TINY).unwrap();
+    let run = dir.path().join("run");
+    let (c, d, r) = (
+        cfg.to_str().unwrap(),
+        data.to_str().unwrap(),
+        run.to_str().unwrap(),
+    );
+    ok(
+        &["train", "--config", c, "--data", d, "--out", r],
+        dir.path(),
+    );
+    for f in [
+        "config.toml",
+        "metrics.csv",
+        "steps.csv",
+        "loss.png",
+        "model.safetensors",
+        "optimizer.bpk",
+        "state.json",
+    ] {
+        assert!(run.join(f).is_file(), "run lacks {f}");
+    }
+    let metrics = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
+    assert!(metrics.starts_with("epoch,global_step,train_loss"));
+    assert_eq!(metrics.lines().count(), 2, "{metrics}");
+
+    let v = ok_json(
+        &["eval", "--checkpoint", r, "--data", d, "--json"],
+        dir.path(),
+    );
+    for key in ["iou", "vpq", "pq", "sq", "rq"] {
+        let x = v[key].as_f64().unwrap_or_else(|| panic!("{key}: {v}"));
+        assert!((0.0..=1.0).contains(&x), "{key} = {x}");
+    }
+    assert_eq!(v["range"], "long");
+    assert_eq!(v["kappa"].as_f64(), Some(0.25));
+    assert_eq!(v["uavs"], serde_json::json!([0, 1, 2, 3]));
+    // The fixture's val scene: 8 samples → 2 sequences of 7.
+    assert_eq!(v["sequences"].as_u64(), Some(2));
+    let sparse_bits = v["uplink_bits_per_frame"].as_f64().unwrap();
+
+    // One UAV sending whole images: C·M·X·Y = 3 · 8 · 224 · 480 bits per frame.
+    let full = ok_json(
+        &[
+            "eval",
+            "--checkpoint",
+            r,
+            "--data",
+            d,
+            "--kappa",
+            "1",
+            "--uavs",
+            "0",
+            "--json",
+        ],
+        dir.path(),
+    );
+    assert_eq!(full["uplink_bits_per_frame"].as_f64(), Some(2_580_480.0));
+    assert_eq!(full["uavs"], serde_json::json!([0]));
+    // Four UAVs at κ = 0.25 send real packets: more than a quarter of four raw images' bits
+    // (indices cost too), less than all of them.
+    assert!(sparse_bits > 4.0 * 0.25 * 2_580_480.0, "{sparse_bits}");
+    assert!(sparse_bits < 4.0 * 2_580_480.0, "{sparse_bits}");
+
+    let show = dir.path().join("show");
+    ok(
+        &[
+            "eval",
+            "--checkpoint",
+            &run.join("model.safetensors").to_string_lossy(),
+            "--data",
+            d,
+            "--show",
+            "1",
+            "--out",
+            show.to_str().unwrap(),
+        ],
+        dir.path(),
+    );
+    let pngs: Vec<_> = std::fs::read_dir(&show)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.path().extension().is_some_and(|x| x == "png"))
+        .collect();
+    assert_eq!(pngs.len(), 1);
+    assert!(show.join("report.json").is_file());
+
+    // Clean failures.
+    fails(
+        &["eval", "--checkpoint", r, "--data", d, "--kappa", "0"],
+        dir.path(),
+        &["kappa"],
+    );
+    fails(
+        &["eval", "--checkpoint", r, "--data", d, "--uavs", "0,9"],
+        dir.path(),
+        &["UAV index 9"],
+    );
+    fails(
+        &["eval", "--checkpoint", r, "--data", d, "--uavs", "zero"],
+        dir.path(),
+        &["--uavs"],
+    );
+    fails(
+        &["eval", "--checkpoint", r, "--data", d, "--range", "medium"],
+        dir.path(),
+        &["range"],
+    );
+    fails(
+        &[
+            "eval",
+            "--checkpoint",
+            &dir.path().join("nothing").to_string_lossy(),
+            "--data",
+            d,
+        ],
+        dir.path(),
+        &["config.toml"],
+    );
+    fails(
+        &["train", "--config", c, "--data", d, "--out", r],
+        dir.path(),
+        &["not empty", "--resume"],
+    );
+    fails(
+        &[
+            "train",
+            "--config",
+            c,
+            "--data",
+            d,
+            "--out",
+            &dir.path().join("gpu").to_string_lossy(),
+            "--device",
+            "gpu",
+        ],
+        dir.path(),
+        &["--features gpu"],
+    );
+}
+
+#[test]
+fn bad_configs_are_clean_errors() {
+    let dir = tmp();
+    let cfg = dir.path().join("bad.toml");
+    std::fs::write(&cfg, "[train]\nepoch = 3\n").unwrap();
+    let c = cfg.to_str().unwrap();
+    let out = dir.path().join("run");
+    let o = out.to_str().unwrap();
+    fails(
+        &["train", "--config", c, "--data", ".", "--out", o],
+        dir.path(),
+        &["train.epoch"],
+    );
+    fails(
+        &[
+            "train",
+            "--config",
+            &dir.path().join("missing.toml").to_string_lossy(),
+            "--data",
+            ".",
+            "--out",
+            o,
+        ],
+        dir.path(),
+        &["missing.toml"],
+    );
+    std::fs::write(&cfg, TINY).unwrap();
+    fails(
+        &["train", "--config", c, "--data", "no-such-dir", "--out", o],
+        dir.path(),
+        &["no-such-dir"],
+    );
+}
