@@ -2,7 +2,7 @@
 """PyTorch (CPU) reference of bhu's perception model, for a side-by-side training-step benchmark
 and parameter-count comparison with the Rust/burn crate `bhu-perception`.
 
-Same architecture as the Rust side (see /work/wt/SPEC.md of the session that wrote this):
+Same architecture as the Rust side (crates/bhu-perception; DESIGN §6 and the paper §IV.B–D):
 
   images [N, 3, 224, 480], n = (b·T + t)·U + u
   → Swin backbone (dense-prediction form: patch embed + LN, stages, patch merging, one LN per stage
