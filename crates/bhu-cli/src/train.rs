@@ -37,6 +37,12 @@ pub struct TrainArgs {
     /// Stop after this many optimiser steps (checkpointing first); resume later with --resume.
     #[arg(long)]
     max_steps: Option<usize>,
+    /// Start a fresh run from converted weights (`reference/convert_weights.py`: official Swin /
+    /// MaskDINO checkpoints → `backbone.*` / `pixel_decoder.*`), loaded after the seeded init;
+    /// the parts in the file must match the configuration exactly. Ignored with --resume (the
+    /// run's checkpoint holds its weights).
+    #[arg(long)]
+    init_weights: Option<PathBuf>,
     /// cpu (burn's Flex backend) or gpu (Vulkan; needs a build with `--features gpu`).
     #[arg(long, default_value = "cpu")]
     device: String,
@@ -179,6 +185,9 @@ pub fn run_train(a: &TrainArgs) -> Result<()> {
     } else {
         PerceptionConfig::from_file(&a.config)?
     };
+    if a.resume && a.init_weights.is_some() {
+        eprintln!("note: --init-weights is ignored with --resume");
+    }
     let device = device_of(&a.device)?;
     let mut obs = Progress {
         bar: None,
@@ -192,6 +201,11 @@ pub fn run_train(a: &TrainArgs) -> Result<()> {
             out: a.out.clone(),
             resume: a.resume,
             max_steps: a.max_steps,
+            init_weights: if a.resume {
+                None
+            } else {
+                a.init_weights.clone()
+            },
             device,
         },
         &mut obs,

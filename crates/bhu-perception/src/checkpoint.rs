@@ -6,11 +6,16 @@
 //! [`renumber_params`] gives every parameter the id of its position in the module, so a model
 //! rebuilt from its config and loaded from SafeTensors (which stores no ids) matches a saved
 //! optimizer state exactly — the basis of `bhu train --resume`.
+//!
+//! Partial files: [`load_safetensors_parts`] loads a file holding only some sub-modules (e.g.
+//! `backbone.*` converted from official Swin / MaskDINO weights by
+//! `reference/convert_weights.py`) with the same strictness for those parts; the basis of
+//! `bhu train --init-weights`.
 
 use std::path::Path;
 
 use burn::module::{Module, ModuleMapper, Param, ParamId};
-use burn::store::{ModuleSnapshot, SafetensorsStore};
+use burn::store::{ModuleSnapshot, ModuleStore, PathFilter, SafetensorsStore};
 use burn::tensor::Tensor;
 
 /// Errors of saving and loading weights.
@@ -61,28 +66,110 @@ pub fn save_safetensors<M: Module>(module: &M, path: &Path) -> Result<(), Checkp
 /// Loads a SafeTensors file into the module. Every parameter of the module must be present
 /// with its shape, and the file must hold nothing else.
 pub fn load_safetensors<M: Module>(module: &mut M, path: &Path) -> Result<(), CheckpointError> {
-    let p = path.display().to_string();
-    if !path.is_file() {
+    load_checked(module, path, None)
+}
+
+/// The top-level parts of the tensors in a SafeTensors file: the distinct first components of
+/// their names (`backbone.stages.0…` → `backbone`), sorted.
+pub fn safetensors_parts(path: &Path) -> Result<Vec<String>, CheckpointError> {
+    let mut store = open(path)?;
+    let keys = store.keys().map_err(|e| io_error(path, e))?;
+    let mut parts: Vec<String> = keys
+        .iter()
+        .map(|k| k.split('.').next().unwrap_or(k).to_string())
+        .collect();
+    parts.sort();
+    parts.dedup();
+    Ok(parts)
+}
+
+/// Loads a SafeTensors file that holds only the sub-modules named by `parts` (top-level field
+/// paths such as `backbone` or `pixel_decoder`, or deeper ones such as `backbone.stages.0`).
+/// Every parameter under those parts must be present with its shape and the file must hold
+/// nothing else (a tensor outside the parts is unexpected, even if the module has it); the
+/// module's other parameters keep their values. Errors name each offending tensor.
+pub fn load_safetensors_parts<M: Module>(
+    module: &mut M,
+    path: &Path,
+    parts: &[&str],
+) -> Result<(), CheckpointError> {
+    if parts.is_empty() {
         return Err(CheckpointError::Io {
-            path: p,
-            message: "no such file".into(),
+            path: path.display().to_string(),
+            message: "no parts to load".into(),
         });
     }
-    let mut store = SafetensorsStore::from_file(path.to_path_buf())
+    load_checked(module, path, Some(parts))
+}
+
+fn in_parts(name: &str, parts: &[&str]) -> bool {
+    parts.iter().any(|p| {
+        name.strip_prefix(p)
+            .is_some_and(|rest| rest.is_empty() || rest.starts_with('.'))
+    })
+}
+
+/// `s` with every ASCII punctuation character backslash-escaped (a literal in a regex).
+fn regex_escape(s: &str) -> String {
+    let mut out = String::with_capacity(2 * s.len());
+    for c in s.chars() {
+        if c.is_ascii_punctuation() && c != '_' {
+            out.push('\\');
+        }
+        out.push(c);
+    }
+    out
+}
+
+fn io_error(path: &Path, e: impl std::fmt::Display) -> CheckpointError {
+    CheckpointError::Io {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    }
+}
+
+fn open(path: &Path) -> Result<SafetensorsStore, CheckpointError> {
+    if !path.is_file() {
+        return Err(io_error(path, "no such file"));
+    }
+    Ok(SafetensorsStore::from_file(path.to_path_buf())
         .validate(false)
-        .allow_partial(true);
+        .allow_partial(true))
+}
+
+/// Loads `path` into `module`, restricted to `parts` when given (see
+/// [`load_safetensors_parts`]), and reports every missing, unexpected or wrong-shape tensor.
+fn load_checked<M: Module>(
+    module: &mut M,
+    path: &Path,
+    parts: Option<&[&str]>,
+) -> Result<(), CheckpointError> {
+    let p = path.display().to_string();
+    let mut store = open(path)?;
+    let mut lines = Vec::new();
+    if let Some(parts) = parts {
+        let keys = store.keys().map_err(|e| io_error(path, e))?;
+        for k in keys.iter().filter(|k| !in_parts(k, parts)) {
+            lines.push(format!("  unexpected: {k} (outside {})", parts.join(", ")));
+        }
+        // Only the parts are applied; the module's other parameters are skipped.
+        let alternatives: Vec<String> = parts.iter().map(|p| regex_escape(p)).collect();
+        let pattern = format!(r"^({})(\.|$)", alternatives.join("|"));
+        store = store.filter(PathFilter::new().with_regex(pattern));
+    }
     let result = module
         .load_from(&mut store)
-        .map_err(|e| CheckpointError::Io {
-            path: p.clone(),
-            message: e.to_string(),
-        })?;
-    let mut lines = Vec::new();
+        .map_err(|e| io_error(path, e))?;
+    // The filter skips only tensors the file has: the parts' own missing ones are kept.
     for (name, _) in &result.missing {
-        lines.push(format!("  missing: {name}"));
+        if parts.is_none_or(|parts| in_parts(name, parts)) {
+            lines.push(format!("  missing: {name}"));
+        }
     }
     for name in &result.unused {
-        lines.push(format!("  unexpected: {name}"));
+        if parts.is_none_or(|parts| in_parts(name, parts)) {
+            lines.push(format!("  unexpected: {name}"));
+        }
     }
     for e in &result.errors {
         lines.push(format!("  {e}"));

@@ -20,7 +20,9 @@ use serde::{Deserialize, Serialize};
 
 use bhu_scene::nuscenes::{Dataset, Sequence, Split};
 
-use crate::checkpoint::{load_safetensors, renumber_params, save_safetensors};
+use crate::checkpoint::{
+    load_safetensors, load_safetensors_parts, renumber_params, safetensors_parts, save_safetensors,
+};
 use crate::config::PerceptionConfig;
 use crate::data::{Example, ExampleBuilder};
 use crate::eval::{evaluate, EvalOptions, EvalReport};
@@ -162,6 +164,10 @@ pub struct TrainOptions {
     /// Stop (with a checkpoint) after this many optimiser steps in this process (None = run to
     /// the end); used to test and demonstrate resume.
     pub max_steps: Option<usize>,
+    /// Weights loaded into a fresh run after its seeded init (not on resume): a SafeTensors
+    /// file holding some of the model's parts, e.g. `backbone.*` / `pixel_decoder.*` converted
+    /// from official checkpoints by `reference/convert_weights.py` ([`load_init_weights`]).
+    pub init_weights: Option<PathBuf>,
     /// The device (autodiff is enabled on it).
     pub device: Device,
 }
@@ -256,6 +262,18 @@ pub fn fresh_model(cfg: &PerceptionConfig, device: &Device) -> Result<BhuModel, 
     Ok(renumber_params(model))
 }
 
+/// Loads `file` into `model`: the parts named by the file's tensors (their first path
+/// components, e.g. `backbone`, `pixel_decoder`) must match the model exactly (every tensor of
+/// those parts present with its shape, nothing else); the other parts keep their values.
+/// Parameter ids stay positional.
+pub fn load_init_weights(mut model: BhuModel, file: &Path) -> Result<BhuModel, TrainError> {
+    let invalid = |e: crate::checkpoint::CheckpointError| TrainError::Invalid(e.to_string());
+    let parts = safetensors_parts(file).map_err(invalid)?;
+    let parts: Vec<&str> = parts.iter().map(String::as_str).collect();
+    load_safetensors_parts(&mut model, file, &parts).map_err(invalid)?;
+    Ok(renumber_params(model))
+}
+
 /// Trains `cfg` on the dataset's train split, validating on its val split after every epoch.
 /// Returns the last epoch's validation report, or None when `max_steps` stopped the run first.
 pub fn train(
@@ -334,6 +352,9 @@ pub fn train(
                 "{} is not empty: use --resume to continue that run, or another --out",
                 paths.dir.display()
             )));
+        }
+        if let Some(file) = &opts.init_weights {
+            model = load_init_weights(model, file)?;
         }
         std::fs::create_dir_all(&paths.dir).map_err(|e| io_err(&paths.dir, e))?;
         write_atomic(&paths.config(), cfg.to_toml().as_bytes())?;
