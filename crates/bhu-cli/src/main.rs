@@ -1,6 +1,7 @@
 //! `bhu` — communication-efficient multi-UAV cooperative perception, one binary.
 
 mod demo;
+mod importance;
 mod link;
 mod metrics;
 mod model;
@@ -56,6 +57,10 @@ enum Command {
     /// Evaluate a trained model on the val split: IoU, VPQ, PQ, SQ, RQ and uplink bits, at any
     /// κ and UAV subset.
     Eval(train::EvalArgs),
+    /// The onboard importance network φ_RGB: train it on vehicle masks, export its maps as .npy
+    /// for `bhu sparsify`, compare them with the gradient baseline.
+    #[command(subcommand)]
+    Importance(importance::ImportanceCommand),
 }
 
 fn main() -> ExitCode {
@@ -69,6 +74,7 @@ fn main() -> ExitCode {
         Command::Model(cmd) => model::run(cmd),
         Command::Train(args) => train::run_train(&args),
         Command::Eval(args) => train::run_eval(&args),
+        Command::Importance(cmd) => importance::run(cmd),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

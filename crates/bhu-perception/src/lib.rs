@@ -11,6 +11,7 @@ pub mod config;
 pub mod data;
 pub mod deform;
 pub mod eval;
+pub mod importance;
 pub mod interp;
 pub mod lift;
 pub mod loss;
