@@ -221,35 +221,7 @@ fn run_train(a: &TrainArgs) -> Result<()> {
 
 /// The network of a run directory (or of a .safetensors file in one), on the CPU.
 fn load_net(checkpoint_path: &Path) -> Result<ImportanceNet> {
-    let (dir, weights) = if checkpoint_path.is_dir() {
-        (
-            checkpoint_path.to_path_buf(),
-            checkpoint_path.join(WEIGHTS_FILE),
-        )
-    } else {
-        let dir = checkpoint_path
-            .parent()
-            .map(Path::to_path_buf)
-            .ok_or_else(|| anyhow!("{}: no parent directory", checkpoint_path.display()))?;
-        (dir, checkpoint_path.to_path_buf())
-    };
-    let cfg_path = dir.join(CONFIG_FILE);
-    let text = std::fs::read_to_string(&cfg_path).with_context(|| {
-        format!(
-            "reading {} (--checkpoint must be a run directory of `bhu importance train`)",
-            cfg_path.display()
-        )
-    })?;
-    let cfg: ImportanceNetConfig = serde_json::from_str(&text).with_context(|| {
-        format!(
-            "{}: not an importance network configuration",
-            cfg_path.display()
-        )
-    })?;
-    let device = Device::flex();
-    let mut net = cfg.init(&device)?;
-    checkpoint::load_safetensors(&mut net, &weights)?;
-    Ok(net)
+    bhu_perception::importance::load_run(checkpoint_path, &Device::flex()).map_err(|e| anyhow!(e))
 }
 
 /// φ_RGB's maps of `frames` (f64, row-major 224 × 480 each), in batches.

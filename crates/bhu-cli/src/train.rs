@@ -71,6 +71,14 @@ pub struct EvalArgs {
     /// BEV range: long or short. Default: the training range.
     #[arg(long)]
     range: Option<String>,
+    /// Where the UAVs' importance maps come from: gradient, uniform, random or network:RUN (φ_RGB
+    /// of a `bhu importance train` run). Default: the training setting.
+    #[arg(long)]
+    importance: Option<String>,
+    /// Selection score: paper, dhd or raw (use raw with network maps). Default: the training
+    /// setting.
+    #[arg(long)]
+    score: Option<String>,
     /// Evaluate at most this many val sequences, spread over the split (0 = all).
     #[arg(long, default_value_t = 0)]
     max_sequences: usize,
@@ -332,7 +340,17 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
     if let Some(k) = a.kappa {
         uplink.kappa = k;
     }
-    uplink.validate().map_err(|e| anyhow!("--kappa: {e}"))?;
+    if let Some(i) = &a.importance {
+        uplink.importance = i
+            .parse()
+            .map_err(|e: String| anyhow!("--importance: {e}"))?;
+    }
+    if let Some(sc) = &a.score {
+        uplink.score = sc.clone();
+    }
+    uplink
+        .validate()
+        .map_err(|e| anyhow!("--kappa / --score: {e}"))?;
     let uavs = match &a.uavs {
         Some(s) => parse_uavs(s).map_err(|e| anyhow!("--uavs: {e}"))?,
         None => cfg.train.uavs.clone(),

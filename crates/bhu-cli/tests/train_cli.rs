@@ -125,6 +125,70 @@ fn train_then_eval_contract() {
     assert_eq!(pngs.len(), 1);
     assert!(show.join("report.json").is_file());
 
+    // The UAVs rank their pixels with φ_RGB (a tiny run of `bhu importance train`).
+    let imp = dir.path().join("imp");
+    let imp_s = imp.to_str().unwrap();
+    ok(
+        &[
+            "importance",
+            "train",
+            "--data",
+            d,
+            "--out",
+            imp_s,
+            "--epochs",
+            "1",
+            "--max-images",
+            "4",
+            "--channels",
+            "4,4",
+        ],
+        dir.path(),
+    );
+    let net = ok_json(
+        &[
+            "eval",
+            "--checkpoint",
+            r,
+            "--data",
+            d,
+            "--importance",
+            &format!("network:{imp_s}"),
+            "--score",
+            "raw",
+            "--json",
+        ],
+        dir.path(),
+    );
+    assert_eq!(net["sequences"].as_u64(), Some(2));
+    assert!(net["uplink_bits_per_frame"].as_f64().unwrap() > 4.0 * 0.25 * 2_580_480.0);
+    fails(
+        &[
+            "eval",
+            "--checkpoint",
+            r,
+            "--data",
+            d,
+            "--importance",
+            "network:/nowhere",
+        ],
+        dir.path(),
+        &["/nowhere", "importance.json"],
+    );
+    fails(
+        &[
+            "eval",
+            "--checkpoint",
+            r,
+            "--data",
+            d,
+            "--importance",
+            "sobel",
+        ],
+        dir.path(),
+        &["--importance", "network:RUN_DIR"],
+    );
+
     // Clean failures.
     fails(
         &["eval", "--checkpoint", r, "--data", d, "--kappa", "0"],

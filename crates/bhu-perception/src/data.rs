@@ -31,6 +31,9 @@ pub enum ImportanceSource {
     Uniform,
     /// Seeded uniform noise (seed from the sample and UAV).
     Random,
+    /// The onboard network φ_RGB of a `bhu importance train` run directory (its maps are
+    /// probabilities: rank them with the `raw` score).
+    Network(std::path::PathBuf),
 }
 
 impl std::str::FromStr for ImportanceSource {
@@ -40,9 +43,12 @@ impl std::str::FromStr for ImportanceSource {
             "gradient" => Ok(Self::Gradient),
             "uniform" => Ok(Self::Uniform),
             "random" => Ok(Self::Random),
-            _ => Err(format!(
-                "unknown importance source {s:?} (gradient, uniform or random)"
-            )),
+            _ => match s.strip_prefix("network:") {
+                Some(path) if !path.is_empty() => Ok(Self::Network(path.into())),
+                _ => Err(format!(
+                    "unknown importance source {s:?} (gradient, uniform, random or network:RUN_DIR)"
+                )),
+            },
         }
     }
 }
@@ -146,6 +152,7 @@ pub struct ExampleBuilder<'a> {
     grid: BevGrid,
     uplink: UplinkConfig,
     score: ScoreKind,
+    network: Option<crate::importance::ImportanceNet>,
 }
 
 /// Errors of example preparation.
@@ -203,6 +210,13 @@ impl<'a> ExampleBuilder<'a> {
             .with_preprocess(preprocess)?
             .with_channels(&names)?
             .with_cache_capacity(4 * INPUT_FRAMES * uavs.len());
+        let network = match &uplink.importance {
+            ImportanceSource::Network(path) => Some(
+                crate::importance::load_run(path, &burn::tensor::Device::flex())
+                    .map_err(DataError::Invalid)?,
+            ),
+            _ => None,
+        };
         Ok(ExampleBuilder {
             dataset,
             loader,
@@ -210,6 +224,7 @@ impl<'a> ExampleBuilder<'a> {
             grid,
             uplink,
             score,
+            network,
         })
     }
 
@@ -251,15 +266,43 @@ impl<'a> ExampleBuilder<'a> {
                 uav_id: 0,
                 frame_id: 0,
             });
+            // φ_RGB runs on the UAV: one batch over this sequence's images.
+            let network_maps = match &self.network {
+                Some(net) => {
+                    let chw: Vec<&[u8]> = (0..n_img)
+                        .map(|i| &inputs.images[i * 3 * plane..(i + 1) * 3 * plane])
+                        .collect();
+                    let probs = net
+                        .importance(crate::importance::images_tensor(
+                            &chw,
+                            h,
+                            w,
+                            &burn::tensor::Device::flex(),
+                        ))
+                        .into_data()
+                        .try_into_vec::<f32>()
+                        .map_err(|e| DataError::Invalid(format!("importance maps: {e:?}")))?;
+                    Some(probs)
+                }
+                None => None,
+            };
             for i in 0..n_img {
                 let img_slice = &mut images[i * 3 * plane..(i + 1) * 3 * plane];
                 let image = Image::new(3, h, w, img_slice.to_vec())?;
-                let importance = match self.uplink.importance {
-                    ImportanceSource::Gradient => ImportanceMap::gradient(&image),
-                    ImportanceSource::Uniform => ImportanceMap::uniform(h, w),
-                    ImportanceSource::Random => {
+                let importance = match (&self.uplink.importance, &network_maps) {
+                    (_, Some(maps)) => ImportanceMap::new(
+                        h,
+                        w,
+                        maps[i * plane..(i + 1) * plane]
+                            .iter()
+                            .map(|&v| v as f64)
+                            .collect(),
+                    )?,
+                    (ImportanceSource::Uniform, None) => ImportanceMap::uniform(h, w),
+                    (ImportanceSource::Random, None) => {
                         ImportanceMap::random(h, w, random_seed(&seq.scene, seq.start, i))
                     }
+                    (_, None) => ImportanceMap::gradient(&image),
                 };
                 tx.params.uav_id = self.uavs[i % u] as u16;
                 tx.params.frame_id = (seq.start + i / u) as u32;

@@ -213,3 +213,44 @@ pub fn masks_tensor(masks: &[&[u8]], h: usize, w: usize, device: &Device) -> Ten
         .collect();
     Tensor::from_data(TensorData::new(data, [masks.len(), 1, h, w]), device)
 }
+
+/// File names of a `bhu importance train` run directory.
+pub const RUN_CONFIG_FILE: &str = "importance.json";
+/// Weights of a run directory.
+pub const RUN_WEIGHTS_FILE: &str = "model.safetensors";
+
+/// The network of a run directory (or of a `.safetensors` file in one, next to its
+/// `importance.json`), on `device`.
+pub fn load_run(path: &std::path::Path, device: &Device) -> Result<ImportanceNet, String> {
+    if !path.exists() {
+        return Err(format!(
+            "{}: no such run directory of `bhu importance train` (importance.json + model.safetensors)",
+            path.display()
+        ));
+    }
+    let (dir, weights) = if path.is_dir() {
+        (path.to_path_buf(), path.join(RUN_WEIGHTS_FILE))
+    } else {
+        let dir = path
+            .parent()
+            .map(std::path::Path::to_path_buf)
+            .ok_or_else(|| format!("{}: no parent directory", path.display()))?;
+        (dir, path.to_path_buf())
+    };
+    let cfg_path = dir.join(RUN_CONFIG_FILE);
+    let text = std::fs::read_to_string(&cfg_path).map_err(|e| {
+        format!(
+            "{}: {e} (expected a run directory of `bhu importance train`)",
+            cfg_path.display()
+        )
+    })?;
+    let cfg: ImportanceNetConfig = serde_json::from_str(&text).map_err(|e| {
+        format!(
+            "{}: not an importance network configuration: {e}",
+            cfg_path.display()
+        )
+    })?;
+    let mut net = cfg.init(device).map_err(|e| e.to_string())?;
+    crate::checkpoint::load_safetensors(&mut net, &weights).map_err(|e| e.to_string())?;
+    Ok(net)
+}
