@@ -5,32 +5,10 @@ mod common;
 use common::{fails, ok, ok_json, tmp};
 
 /// Every part of the model present, every size tiny (a debug build trains it in seconds).
-const TINY: &str = r#"
-preset = "nano"
-[backbone]
-embed_dim = 8
-depths = [2, 1, 1, 1]
-num_heads = [1, 1, 1, 1]
-[pixel_decoder]
-d_model = 16
-encoder_layers = 1
-heads = 2
-points = 2
-dim_feedforward = 32
-mask_dim = 8
-group_norm_groups = 4
-[lift]
-bev_channels = 4
-bins = { kind = "ground", height_min_m = 0.0, height_max_m = 4.0, bins = 8 }
-[temporal]
-latent_dim = 8
-num_features = [4, 8]
-num_blocks = 1
-[train]
-epochs = 1
-[train.uplink]
-kappa = 0.25
-"#;
+const TINY: &str = concat!(
+    include_str!("../../bhu-perception/tests/data/tiny_model.toml"),
+    "[train]\nepochs = 1\n[train.uplink]\nkappa = 0.25\n"
+);
 
 #[test]
 fn train_then_eval_contract() {

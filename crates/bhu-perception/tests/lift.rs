@@ -540,63 +540,28 @@ fn scene_cameras() -> Vec<Camera> {
         .collect()
 }
 
-/// Sizes and timing on the scene cameras (run with `--ignored --nocapture`; numbers in the
-/// report, not asserted beyond sanity).
+/// The real rig (4 UAVs at 50 m, 40 m out, pitched 50°, 224×480 after preprocessing): every
+/// camera lifts into both grids, and grouping by (pixel, cell) is far smaller than the
+/// (pixel, bin) entries (8.2× on the long grid when measured).
 #[test]
-#[ignore]
-fn measure_scene_camera_pairs_and_splat_time() {
+fn real_rig_pairs_are_far_fewer_than_entries() {
     let cfg = LiftConfig::new(64);
-    let cams = scene_cameras();
-    for (name, grid) in [("long", BevGrid::LONG), ("short", BevGrid::SHORT)] {
-        let plans: Vec<LiftPlan> = cams
+    for grid in [BevGrid::LONG, BevGrid::SHORT] {
+        let plans: Vec<LiftPlan> = scene_cameras()
             .iter()
             .map(|(k, e)| cfg.plan(k, e, (56, 120), 4, &grid).unwrap())
             .collect();
+        assert!(plans.iter().all(|p| !p.entries.is_empty()));
+        assert!(plans.iter().all(|p| p.entries.len() <= 56 * 120 * 100));
         let images: Vec<(usize, usize, &LiftPlan)> =
             plans.iter().enumerate().map(|(u, p)| (u, 0, p)).collect();
         let index =
             SplatIndex::build(&images, 4, (56, 120), 100, 1, &grid, &Device::flex()).unwrap();
-        println!(
-            "{name}: per camera entries {:?}, 4 cameras: {} (pixel, bin) entries in the grid of {} \
-             outer-product entries, {} (pixel, cell) pairs",
-            plans.iter().map(|p| p.entries.len()).collect::<Vec<_>>(),
-            index.entries,
-            4 * 56 * 120 * 100,
-            index.pairs
-        );
-        assert!(index.pairs < index.entries);
-    }
-    // 12 images (T = 3 frames × 4 UAVs) into 3 slots, C_bev = 64, forward + backward.
-    let device = Device::flex().autodiff();
-    let grid = BevGrid::LONG;
-    let plans: Vec<LiftPlan> = cams
-        .iter()
-        .map(|(k, e)| cfg.plan(k, e, (56, 120), 4, &grid).unwrap())
-        .collect();
-    let images: Vec<(usize, usize, &LiftPlan)> =
-        (0..12).map(|n| (n, n / 4, &plans[n % 4])).collect();
-    let t0 = std::time::Instant::now();
-    let index = SplatIndex::build(&images, 12, (56, 120), 100, 3, &grid, &device).unwrap();
-    let build_s = t0.elapsed().as_secs_f64();
-    device.seed(1);
-    for run in 0..3 {
-        let f = Tensor::<4>::random([12, 64, 56, 120], Distribution::Normal(0.0, 1.0), &device)
-            .require_grad();
-        let l = Tensor::<4>::random([12, 100, 56, 120], Distribution::Normal(0.0, 1.0), &device)
-            .require_grad();
-        let _ = to_vec(f.clone().sum() + l.clone().sum());
-        let t0 = std::time::Instant::now();
-        let bev = splat(f.clone(), l.clone(), &index).unwrap();
-        let s = to_vec(bev.clone().sum());
-        let fwd = t0.elapsed().as_secs_f64();
-        let grads = (bev * 0.5).sum().backward();
-        let gf = f.grad(&grads).unwrap();
-        let gl = l.grad(&grads).unwrap();
-        let _ = (to_vec(gf.sum()), to_vec(gl.sum()));
-        let total = t0.elapsed().as_secs_f64();
-        println!(
-            "run {run}: 12 images, {} entries, {} pairs: index build {build_s:.3} s, splat forward {fwd:.3} s, forward + backward {total:.3} s (sum {})",
-            index.entries, index.pairs, s[0]
+        assert!(
+            index.pairs * 4 < index.entries,
+            "{} pairs, {} entries",
+            index.pairs,
+            index.entries
         );
     }
 }

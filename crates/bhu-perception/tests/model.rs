@@ -11,32 +11,10 @@ use bhu_scene::nuscenes::fixture::write_tiny_dataset;
 use bhu_scene::nuscenes::{Dataset, Split};
 
 /// A model small enough for debug-build tests (every part present, every size tiny).
-const TINY: &str = r#"
-preset = "nano"
-range = "long"
-[backbone]
-embed_dim = 8
-depths = [2, 1, 1, 1]
-num_heads = [1, 1, 1, 1]
-[pixel_decoder]
-d_model = 16
-encoder_layers = 1
-heads = 2
-points = 2
-dim_feedforward = 32
-mask_dim = 8
-group_norm_groups = 4
-[lift]
-bev_channels = 4
-bins = { kind = "ground", height_min_m = 0.0, height_max_m = 4.0, bins = 8 }
-[temporal]
-latent_dim = 8
-num_features = [4, 8]
-num_blocks = 1
-[train]
-epochs = 2
-seed = 3
-"#;
+const TINY: &str = concat!(
+    include_str!("data/tiny_model.toml"),
+    "[train]\nepochs = 2\nseed = 3\n"
+);
 
 fn tiny() -> PerceptionConfig {
     PerceptionConfig::from_toml(TINY).expect("tiny config")

@@ -284,33 +284,3 @@ fn validate_rejects_bad_configs() {
         .init(&Device::flex())
         .is_err());
 }
-
-/// Timing, not a check: `cargo test --release -p bhu-perception --test temporal -- --ignored
-/// --nocapture`.
-#[test]
-#[ignore]
-fn time_nano_forward_backward_200x200() {
-    let device = Device::flex().autodiff();
-    let model = TemporalConfig::nano().init(&device).unwrap();
-    println!("nano temporal parameters: {}", model.param_count());
-    for run in 0..3 {
-        let x = Tensor::<5>::random(
-            [1, 3, 16, 200, 200],
-            Distribution::Normal(0.0, 1.0),
-            &device,
-        )
-        .require_grad();
-        let t0 = std::time::Instant::now();
-        let out = model.forward(x);
-        let loss = out.segmentation.mean() + out.flow.mean();
-        let _ = to_vec(loss.clone());
-        let t1 = t0.elapsed();
-        let grads = loss.backward();
-        let _ = grads;
-        println!(
-            "run {run}: forward {:.3} s, forward+backward {:.3} s",
-            t1.as_secs_f64(),
-            t0.elapsed().as_secs_f64()
-        );
-    }
-}
