@@ -71,8 +71,34 @@ pub struct ModelBatch {
 
 impl PerceptionConfig {
     /// Builds the model (validated first).
+    ///
+    /// Every parameter is materialised here, with positional ids
+    /// ([`crate::checkpoint::renumber_params`]).
     pub fn init(&self, device: &Device) -> Result<BhuModel, ConfigError> {
+        self.init_with_seed(None, device)
+    }
+
+    /// [`init`](Self::init) from `seed`: the same seed gives the same weights, whatever other
+    /// threads initialise meanwhile.
+    pub fn init_seeded(&self, seed: u64, device: &Device) -> Result<BhuModel, ConfigError> {
+        self.init_with_seed(Some(seed), device)
+    }
+
+    fn init_with_seed(&self, seed: Option<u64>, device: &Device) -> Result<BhuModel, ConfigError> {
         self.validate()?;
+        // burn's random initialisers draw from one process-wide generator, lazily (at first
+        // access): seed, build and materialise under one lock, so concurrent inits (tests run in
+        // parallel threads) cannot interleave their draws.
+        static INIT: std::sync::Mutex<()> = std::sync::Mutex::new(());
+        let _guard = INIT.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+        if let Some(seed) = seed {
+            device.seed(seed);
+        }
+        let model = self.build(device)?;
+        Ok(crate::checkpoint::renumber_params(model))
+    }
+
+    fn build(&self, device: &Device) -> Result<BhuModel, ConfigError> {
         let inv = |m: String| ConfigError::Invalid(m);
         Ok(BhuModel {
             interp: self.interp.init(device).map_err(|e| inv(e.to_string()))?,

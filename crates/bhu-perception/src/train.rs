@@ -255,11 +255,8 @@ fn adamw(cfg: &PerceptionConfig) -> ModuleOptimizer {
 
 /// Builds a fresh model with the run's seed and positional parameter ids.
 pub fn fresh_model(cfg: &PerceptionConfig, device: &Device) -> Result<BhuModel, TrainError> {
-    device.seed(cfg.train.seed);
-    let model = cfg
-        .init(device)
-        .map_err(|e| TrainError::Invalid(e.to_string()))?;
-    Ok(renumber_params(model))
+    cfg.init_seeded(cfg.train.seed, device)
+        .map_err(|e| TrainError::Invalid(e.to_string()))
 }
 
 /// Loads `file` into `model`: the parts named by the file's tensors (their first path

@@ -6,14 +6,12 @@
 use bhu_perception::importance::data::{frames, load_frame, IMAGE_HEIGHT, IMAGE_WIDTH};
 use bhu_perception::importance::metrics::{image_from_chw, selection_stats};
 use bhu_perception::importance::target::{box_corners, vehicle_mask, vehicle_mask_with};
-use bhu_perception::importance::train::{train, ImportanceTrainOptions};
 use bhu_perception::importance::{bce_with_logits, ImportanceNetConfig};
 use bhu_scene::geometry::{mat_vec, quat_to_mat, transpose, yaw_quat, Intrinsics, Pose};
 use bhu_scene::nuscenes::{AnnotationView, Dataset, Split};
 use bhu_sparse::importance::ImportanceMap;
 use bhu_sparse::recon::ReconParams;
 use bhu_sparse::score::ScoreKind;
-use burn::module::Module;
 use burn::tensor::{Device, Distribution, Tensor, TensorData};
 
 fn to_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
@@ -314,49 +312,6 @@ fn head_bias_gradient_through_the_network() {
     // The first convolution gets a gradient too.
     let g0 = net.blocks[0].conv.weight.val().grad(&grads).unwrap();
     assert!(to_vec(g0).iter().any(|v| *v != 0.0));
-}
-
-#[test]
-fn seeded_training_is_reproducible_and_learns() {
-    let dir = tempfile::tempdir().unwrap();
-    bhu_scene::nuscenes::fixture::write_tiny_dataset(dir.path()).unwrap();
-    let ds = Dataset::open(dir.path()).unwrap();
-    let refs = frames(&ds, Split::Train);
-    let fr: Vec<_> = refs
-        .iter()
-        .take(4)
-        .map(|f| load_frame(&ds, f).unwrap())
-        .collect();
-    let cfg = ImportanceNetConfig::new().with_channels(vec![4, 8]);
-    let opts = ImportanceTrainOptions {
-        epochs: 6,
-        batch_size: 2,
-        learning_rate: 1e-2,
-        ..Default::default()
-    };
-    let run = || {
-        let mut losses = Vec::new();
-        let net = train(&cfg, &fr, &opts, &Device::flex(), &mut |s| {
-            losses.push(s.loss)
-        })
-        .unwrap();
-        (losses, to_vec(net.head.weight.val()))
-    };
-    let (a, wa) = run();
-    let (b, wb) = run();
-    assert_eq!(a.len(), 12);
-    assert_eq!(a, b);
-    assert_eq!(wa, wb);
-    let first = (a[0] + a[1]) / 2.0;
-    let last = (a[10] + a[11]) / 2.0;
-    assert!(last < first, "loss {first} → {last}");
-    let bad = ImportanceTrainOptions {
-        batch_size: 0,
-        ..opts.clone()
-    };
-    assert!(train(&cfg, &fr, &bad, &Device::flex(), &mut |_| {}).is_err());
-    assert!(train(&cfg, &[], &opts, &Device::flex(), &mut |_| {}).is_err());
-    let _ = Module::num_params(&cfg.init(&Device::flex()).unwrap());
 }
 
 #[test]

@@ -1,7 +1,7 @@
 //! The composed model: configuration files, checkpoints (strict loading with named errors),
 //! the forward pass on a real (fixture) dataset, and the exactness of `--resume`.
 
-use bhu_perception::checkpoint::{load_safetensors, renumber_params, save_safetensors};
+use bhu_perception::checkpoint::{load_safetensors, save_safetensors};
 use bhu_perception::config::{ConfigError, PerceptionConfig};
 use bhu_perception::data::{ExampleBuilder, UplinkConfig, OUTPUT_FRAMES};
 use bhu_perception::model::{make_batch, materialised_param_count};
@@ -72,10 +72,8 @@ fn toml_errors_name_the_key() {
 fn checkpoint_round_trip_and_named_mismatches() {
     let device = Device::flex();
     let cfg = tiny();
-    device.seed(1);
-    let a = renumber_params(cfg.init(&device).unwrap());
-    device.seed(2);
-    let mut b = renumber_params(cfg.init(&device).unwrap());
+    let a = cfg.init_seeded(1, &device).unwrap();
+    let mut b = cfg.init_seeded(2, &device).unwrap();
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("a.safetensors");
     save_safetensors(&a, &path).unwrap();
