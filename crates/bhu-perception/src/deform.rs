@@ -2,10 +2,10 @@
 //! MaskDINO pixel decoder: every query attends to a few sampled points per head and level around
 //! its reference point instead of to every token.
 //!
-//! The sampling is burn's `grid_sample_2d` (bilinear, zero padding, `align_corners = false`), the
-//! same formulation as the reference's PyTorch fallback `ms_deform_attn_core_pytorch`; it is
-//! differentiable w.r.t. the values and the sampling locations on any autodiff device, so no
-//! custom kernel is needed.
+//! The sampling is bilinear with zero padding and `align_corners = false`, the formulation of the
+//! reference's PyTorch fallback `ms_deform_attn_core_pytorch`. On the CPU (Flex) it is one fused
+//! kernel with its own backward pass ([`crate::kernels::deform`]); on other devices it is burn's
+//! `grid_sample_2d`, differentiable w.r.t. the values and the sampling locations.
 
 use burn::config::Config;
 use burn::module::{Module, Param};
@@ -37,9 +37,35 @@ pub enum MsDeformAttnConfigError {
 /// - `attention_weights`: `[B, Q, heads, L, P]`
 /// - returns `[B, Q, heads·d]` (head-major channels)
 ///
+/// On the Flex CPU backend this runs the fused kernel of [`crate::kernels::deform`]; on other
+/// devices [`ms_deform_attn_core_generic`]. Both compute the same function.
+///
 /// # Panics
 /// If the shapes disagree (as burn's tensor ops do).
 pub fn ms_deform_attn_core(
+    value: Tensor<4>,
+    spatial_shapes: &[(usize, usize)],
+    sampling_locations: Tensor<6>,
+    attention_weights: Tensor<5>,
+) -> Tensor<3> {
+    if crate::kernels::is_flex(&value.device()) {
+        crate::kernels::deform::ms_deform_attn_fused(
+            value,
+            spatial_shapes,
+            sampling_locations,
+            attention_weights,
+        )
+    } else {
+        ms_deform_attn_core_generic(value, spatial_shapes, sampling_locations, attention_weights)
+    }
+}
+
+/// [`ms_deform_attn_core`] from burn's generic operations (`grid_sample_2d` per level), the
+/// path of non-CPU devices and the reference of the fused kernel's tests.
+///
+/// # Panics
+/// If the shapes disagree (as burn's tensor ops do).
+pub fn ms_deform_attn_core_generic(
     value: Tensor<4>,
     spatial_shapes: &[(usize, usize)],
     sampling_locations: Tensor<6>,

@@ -13,6 +13,7 @@ pub mod deform;
 pub mod eval;
 pub mod importance;
 pub mod interp;
+pub mod kernels;
 pub mod lift;
 pub mod loss;
 pub mod model;

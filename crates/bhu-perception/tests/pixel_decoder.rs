@@ -7,7 +7,8 @@
 //! configuration errors.
 
 use bhu_perception::deform::{
-    directional_grid_bias, ms_deform_attn_core, MsDeformAttnConfig, MsDeformAttnConfigError,
+    directional_grid_bias, ms_deform_attn_core, ms_deform_attn_core_generic, MsDeformAttnConfig,
+    MsDeformAttnConfigError,
 };
 use bhu_perception::pixel_decoder::{
     reference_points, sine_position_encoding, PixelDecoder, PixelDecoderConfig,
@@ -164,6 +165,83 @@ fn ms_deform_attn_core_equals_direct_loop() {
     assert_eq!(got.len(), want.len());
     for (i, (g, w)) in got.iter().zip(&want).enumerate() {
         assert!((*g as f64 - w).abs() < 1e-5, "element {i}: {g} vs {w}");
+    }
+}
+
+#[test]
+fn generic_core_equals_direct_loop() {
+    // The grid_sample path (non-CPU devices), on the CPU against the same f64 loop.
+    let device = dev();
+    let shapes = [(3, 5), (4, 7)];
+    let n = Dims {
+        b: 2,
+        q: 5,
+        m: 2,
+        d: 3,
+        p: 3,
+    };
+    let (value, loc, weights) = core_inputs(n, &shapes, 8);
+    let s: usize = shapes.iter().map(|&(h, w)| h * w).sum();
+    let l = shapes.len();
+    let got = to_vec(ms_deform_attn_core_generic(
+        tensor(&value, [n.b, s, n.m, n.d], &device),
+        &shapes,
+        tensor(&loc, [n.b, n.q, n.m, l, n.p, 2], &device),
+        tensor(&weights, [n.b, n.q, n.m, l, n.p], &device),
+    ));
+    let want = core_reference(&value, &shapes, &loc, &weights, n);
+    for (i, (g, w)) in got.iter().zip(&want).enumerate() {
+        assert!((*g as f64 - w).abs() < 1e-5, "element {i}: {g} vs {w}");
+    }
+}
+
+#[test]
+fn fused_core_matches_generic_values_and_gradients() {
+    // Four levels, several heads and points, locations partly outside: the fused CPU kernel
+    // against burn's grid_sample composition, forward and all three gradients.
+    let device = dev().autodiff();
+    let shapes = [(6, 9), (3, 5), (2, 3), (1, 2)];
+    let n = Dims {
+        b: 2,
+        q: 7,
+        m: 3,
+        d: 4,
+        p: 3,
+    };
+    let (value, loc, weights) = core_inputs(n, &shapes, 21);
+    let coef = Rng(4).vec(n.b * n.q * n.m * n.d, -1.0, 1.0);
+    let s: usize = shapes.iter().map(|&(h, w)| h * w).sum();
+    let l = shapes.len();
+    type Core = fn(Tensor<4>, &[(usize, usize)], Tensor<6>, Tensor<5>) -> Tensor<3>;
+    let run = |core: Core| {
+        let v = tensor(&value, [n.b, s, n.m, n.d], &device).require_grad();
+        let lo = tensor(&loc, [n.b, n.q, n.m, l, n.p, 2], &device).require_grad();
+        let wt = tensor(&weights, [n.b, n.q, n.m, l, n.p], &device).require_grad();
+        let out = core(v.clone(), &shapes, lo.clone(), wt.clone());
+        let loss = (out.clone() * tensor(&coef, [n.b, n.q, n.m * n.d], &device)).sum();
+        let grads = loss.backward();
+        [
+            to_vec(out),
+            to_vec(v.grad(&grads).unwrap()),
+            to_vec(lo.grad(&grads).unwrap()),
+            to_vec(wt.grad(&grads).unwrap()),
+        ]
+    };
+    let fused = run(ms_deform_attn_core);
+    let generic = run(ms_deform_attn_core_generic);
+    for (what, (f, g)) in ["output", "d/d value", "d/d locations", "d/d weights"]
+        .iter()
+        .zip(fused.iter().zip(&generic))
+    {
+        assert_eq!(f.len(), g.len(), "{what}");
+        let scale = g.iter().fold(0.0f32, |a, v| a.max(v.abs()));
+        assert!(scale > 0.0, "{what} is all zero");
+        for (i, (a, b)) in f.iter().zip(g).enumerate() {
+            assert!(
+                (a - b).abs() <= 1e-4 * scale.max(1.0),
+                "{what}[{i}]: fused {a} vs generic {b}"
+            );
+        }
     }
 }
 
