@@ -28,6 +28,8 @@ use burn::module::{Module, Param};
 use burn::nn::conv::{Conv2d, Conv2dConfig, ConvTranspose2d, ConvTranspose2dConfig};
 use burn::nn::pool::{MaxPool2d, MaxPool2dConfig};
 use burn::nn::{BatchNorm, BatchNormConfig, PaddingConfig2d};
+
+use crate::kernels::conv::conv2d;
 use burn::tensor::activation::leaky_relu;
 use burn::tensor::module::interpolate;
 use burn::tensor::ops::{InterpolateMode, InterpolateOptions, PadMode};
@@ -228,7 +230,7 @@ impl Residual {
     /// - returns `[N, cout, H', W']` with `H' = H` (none), `⌈H/2⌉` (down) or `2H` (up)
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
         let y = match (&self.conv, &self.conv_transpose) {
-            (Some(c), _) => c.forward(x.clone()),
+            (Some(c), _) => conv2d(c, x.clone()),
             (None, Some(ct)) => ct.forward(x.clone()),
             (None, None) => x.clone(),
         };
@@ -253,7 +255,7 @@ impl Residual {
         } else {
             x
         };
-        y + skip_norm.forward(skip_conv.forward(s))
+        y + skip_norm.forward(conv2d(skip_conv, s))
     }
 }
 
@@ -436,9 +438,10 @@ impl Head {
     /// - returns `[B, T, out, H, W]`
     pub fn forward(&self, x: Tensor<5>) -> Tensor<5> {
         let [b, t, c, h, w] = x.dims();
-        let y = self
-            .last_conv
-            .forward(self.blocks.forward(x.reshape([b * t, c, h, w])));
+        let y = conv2d(
+            &self.last_conv,
+            self.blocks.forward(x.reshape([b * t, c, h, w])),
+        );
         let k = y.dims()[1];
         y.reshape([b, t, k, h, w])
     }

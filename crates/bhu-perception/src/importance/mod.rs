@@ -25,6 +25,8 @@ use burn::config::Config;
 use burn::module::{Module, Param};
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::{BatchNorm, BatchNormConfig, PaddingConfig2d};
+
+use crate::kernels::conv::conv2d;
 use burn::tensor::activation::{log_sigmoid, relu, sigmoid};
 use burn::tensor::module::interpolate;
 use burn::tensor::ops::{InterpolateMode, InterpolateOptions};
@@ -155,10 +157,10 @@ impl ImportanceNet {
         let [_, _, h, w] = images.dims();
         let mut x = images;
         for b in &self.blocks {
-            x = relu(b.norm.forward(b.conv.forward(x)));
+            x = relu(b.norm.forward(conv2d(&b.conv, x)));
         }
         interpolate(
-            self.head.forward(x),
+            conv2d(&self.head, x),
             InterpolateOptions::new(InterpolateMode::Bilinear)
                 .with_align_corners(false)
                 .with_output_size([h, w]),

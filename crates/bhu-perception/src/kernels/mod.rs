@@ -12,6 +12,7 @@
 //! a fixed order, so results do not depend on the thread count. On other devices (a GPU) the
 //! model uses burn's generic operations, so the same model code runs everywhere.
 
+pub mod conv;
 pub mod deform;
 
 use burn::backend::DispatchDevice;

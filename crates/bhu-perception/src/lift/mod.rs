@@ -120,7 +120,7 @@ impl LiftHead {
     /// - `x`: `[N, in, h, w]`
     /// - returns (`bin_logits [N, D, h, w]`, `features [N, C_bev, h, w]`)
     pub fn forward(&self, x: Tensor<4>) -> (Tensor<4>, Tensor<4>) {
-        let y = self.conv.forward(x);
+        let y = crate::kernels::conv::conv2d(&self.conv, x);
         let d = self.bins;
         let logits = y.clone().narrow(1, 0, d);
         let features = y.narrow(1, d, self.bev_channels);

@@ -35,7 +35,8 @@ impl ConvNorm {
     /// # Shapes
     /// `[N, C_in, H, W]` → `[N, C_out, H', W']`
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        self.norm.forward(self.conv.forward(x))
+        self.norm
+            .forward(crate::kernels::conv::conv2d(&self.conv, x))
     }
 }
 
@@ -291,7 +292,7 @@ impl PixelDecoder {
         );
         let y = relu(self.output_conv.forward(lateral + up));
         PixelDecoderOutput {
-            mask_features: self.mask_features.forward(y),
+            mask_features: crate::kernels::conv::conv2d(&self.mask_features, y),
             multi_scale_features,
         }
     }

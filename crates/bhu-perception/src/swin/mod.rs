@@ -59,7 +59,7 @@ impl PatchEmbed {
         } else {
             x
         };
-        let x = self.proj.forward(x).permute([0, 2, 3, 1]);
+        let x = crate::kernels::conv::conv2d(&self.proj, x).permute([0, 2, 3, 1]);
         self.norm.forward(x)
     }
 }

@@ -1,0 +1,229 @@
+//! The CPU convolution kernel: its weight gradient against a direct f64 sum, and the whole
+//! operation (output, input, weight and bias gradients) against burn's own convolution.
+
+use burn::module::Param;
+use burn::nn::conv::{Conv2d, Conv2dConfig};
+use burn::nn::PaddingConfig2d;
+use burn::tensor::ops::ConvOptions;
+use burn::tensor::{Device, Tensor, TensorData};
+
+use bhu_perception::kernels::conv::{conv2d, conv2d_weight_grad_f32};
+
+fn to_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+    t.into_data().try_to_vec::<f32>().unwrap()
+}
+
+/// splitmix64 uniforms in [lo, hi).
+fn uniform(seed: u64, n: usize, lo: f32, hi: f32) -> Vec<f32> {
+    let mut state = seed;
+    (0..n)
+        .map(|_| {
+            state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+            let mut z = state;
+            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            z ^= z >> 31;
+            lo + (hi - lo) * ((z >> 11) as f64 / (1u64 << 53) as f64) as f32
+        })
+        .collect()
+}
+
+/// One convolution case: `[n, cin, h, w]`, `cout`, kernel, stride, dilation and
+/// (top, left, bottom, right) padding.
+#[derive(Clone, Copy, Debug)]
+struct Case {
+    x: [usize; 4],
+    cout: usize,
+    k: [usize; 2],
+    stride: [usize; 2],
+    dilation: [usize; 2],
+    pad: (usize, usize, usize, usize),
+}
+
+impl Case {
+    fn out_hw(&self) -> [usize; 2] {
+        let [_, _, h, w] = self.x;
+        let (t, l, b, r) = self.pad;
+        let o = |size: usize, k: usize, s: usize, d: usize, p: usize| {
+            (size + p - d * (k - 1) - 1) / s + 1
+        };
+        [
+            o(h, self.k[0], self.stride[0], self.dilation[0], t + b),
+            o(w, self.k[1], self.stride[1], self.dilation[1], l + r),
+        ]
+    }
+}
+
+const CASES: [Case; 6] = [
+    // 3×3, stride 1, padding 1, batch 1 (the temporal decoder's shape family).
+    Case {
+        x: [1, 5, 9, 11],
+        cout: 4,
+        k: [3, 3],
+        stride: [1, 1],
+        dilation: [1, 1],
+        pad: (1, 1, 1, 1),
+    },
+    // Stride 2 down-sampling.
+    Case {
+        x: [2, 3, 10, 7],
+        cout: 6,
+        k: [3, 3],
+        stride: [2, 2],
+        dilation: [1, 1],
+        pad: (1, 1, 1, 1),
+    },
+    // Patch embedding: 4×4, stride 4, no padding.
+    Case {
+        x: [3, 3, 8, 12],
+        cout: 5,
+        k: [4, 4],
+        stride: [4, 4],
+        dilation: [1, 1],
+        pad: (0, 0, 0, 0),
+    },
+    // 1×1 projection.
+    Case {
+        x: [2, 7, 5, 6],
+        cout: 3,
+        k: [1, 1],
+        stride: [1, 1],
+        dilation: [1, 1],
+        pad: (0, 0, 0, 0),
+    },
+    // Dilated, rectangular kernel, asymmetric padding.
+    Case {
+        x: [2, 2, 9, 8],
+        cout: 3,
+        k: [3, 2],
+        stride: [1, 2],
+        dilation: [2, 1],
+        pad: (2, 0, 1, 1),
+    },
+    // Wide enough that one image spans several row blocks (4096 positions each).
+    Case {
+        x: [1, 2, 70, 130],
+        cout: 3,
+        k: [3, 3],
+        stride: [1, 1],
+        dilation: [1, 1],
+        pad: (1, 1, 1, 1),
+    },
+];
+
+fn options(c: &Case) -> ConvOptions<2> {
+    let (t, l, b, r) = c.pad;
+    ConvOptions::new_with_padding(c.stride, [(t, b), (l, r)], c.dilation, 1)
+}
+
+#[test]
+fn weight_gradient_equals_the_direct_sum() {
+    for (idx, c) in CASES.iter().enumerate() {
+        let [n, cin, h, w] = c.x;
+        let [ho, wo] = c.out_hw();
+        let x = uniform(idx as u64, n * cin * h * w, -1.0, 1.0);
+        let g = uniform(100 + idx as u64, n * c.cout * ho * wo, -1.0, 1.0);
+        let got = conv2d_weight_grad_f32(&x, c.x, &g, [n, c.cout, ho, wo], c.k, &options(c));
+        let (pt, pl, _, _) = c.pad;
+        let [kh, kw] = c.k;
+        for co in 0..c.cout {
+            for ci in 0..cin {
+                for i in 0..kh {
+                    for j in 0..kw {
+                        let mut want = 0.0f64;
+                        for img in 0..n {
+                            for oy in 0..ho {
+                                for ox in 0..wo {
+                                    let iy = (oy * c.stride[0] + i * c.dilation[0]) as isize
+                                        - pt as isize;
+                                    let ix = (ox * c.stride[1] + j * c.dilation[1]) as isize
+                                        - pl as isize;
+                                    if iy < 0 || ix < 0 || iy >= h as isize || ix >= w as isize {
+                                        continue;
+                                    }
+                                    let xv =
+                                        x[((img * cin + ci) * h + iy as usize) * w + ix as usize];
+                                    let gv = g[((img * c.cout + co) * ho + oy) * wo + ox];
+                                    want += xv as f64 * gv as f64;
+                                }
+                            }
+                        }
+                        let k = ((co * cin + ci) * kh + i) * kw + j;
+                        assert!(
+                            (got[k] as f64 - want).abs() < 1e-4 * (1.0 + want.abs()),
+                            "case {idx} {c:?}: dW[{co},{ci},{i},{j}] = {} vs {want}",
+                            got[k]
+                        );
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn kernel_convolution_matches_burns_output_and_gradients() {
+    let device = Device::flex().autodiff();
+    for (idx, c) in CASES.iter().enumerate() {
+        let [n, cin, h, w] = c.x;
+        let (t, l, b, r) = c.pad;
+        let mut conv: Conv2d = Conv2dConfig::new([cin, c.cout], c.k)
+            .with_stride(c.stride)
+            .with_dilation(c.dilation)
+            .with_padding(PaddingConfig2d::Explicit(t, l, b, r))
+            .init(&device);
+        let weight = uniform(7 + idx as u64, c.cout * cin * c.k[0] * c.k[1], -0.5, 0.5);
+        let bias = uniform(50 + idx as u64, c.cout, -0.5, 0.5);
+        conv.weight = Param::from_tensor(Tensor::from_data(
+            TensorData::new(weight, [c.cout, cin, c.k[0], c.k[1]]),
+            &device,
+        ));
+        conv.bias = Some(Param::from_tensor(Tensor::from_data(
+            TensorData::new(bias, [c.cout]),
+            &device,
+        )));
+        let x_data = uniform(idx as u64, n * cin * h * w, -1.0, 1.0);
+        let [ho, wo] = c.out_hw();
+        let coef = uniform(200 + idx as u64, n * c.cout * ho * wo, -1.0, 1.0);
+        let run = |kernel: bool| {
+            let x = Tensor::<4>::from_data(TensorData::new(x_data.clone(), c.x), &device)
+                .require_grad();
+            let out = if kernel {
+                conv2d(&conv, x.clone())
+            } else {
+                conv.forward(x.clone())
+            };
+            assert_eq!(out.dims(), [n, c.cout, ho, wo], "case {idx}");
+            let coef =
+                Tensor::<4>::from_data(TensorData::new(coef.clone(), [n, c.cout, ho, wo]), &device);
+            let grads = (out.clone() * coef).sum().backward();
+            [
+                to_vec(out),
+                to_vec(x.grad(&grads).expect("input gradient")),
+                to_vec(conv.weight.val().grad(&grads).expect("weight gradient")),
+                to_vec(
+                    conv.bias
+                        .as_ref()
+                        .unwrap()
+                        .val()
+                        .grad(&grads)
+                        .expect("bias gradient"),
+                ),
+            ]
+        };
+        let ours = run(true);
+        let burns = run(false);
+        for (what, (a, b)) in ["output", "d/dx", "d/dW", "d/db"]
+            .iter()
+            .zip(ours.iter().zip(&burns))
+        {
+            assert_eq!(a.len(), b.len(), "case {idx} {what}");
+            for (i, (u, v)) in a.iter().zip(b).enumerate() {
+                assert!(
+                    (u - v).abs() <= 1e-4 * (1.0 + v.abs()),
+                    "case {idx} {c:?} {what}[{i}]: kernel {u} vs burn {v}"
+                );
+            }
+        }
+    }
+}
