@@ -29,7 +29,7 @@ use burn::nn::conv::{Conv2d, Conv2dConfig, ConvTranspose2d, ConvTranspose2dConfi
 use burn::nn::pool::{MaxPool2d, MaxPool2dConfig};
 use burn::nn::{BatchNorm, BatchNormConfig, PaddingConfig2d};
 
-use crate::kernels::conv::conv2d;
+use crate::kernels::conv::{conv2d, conv_transpose2d};
 use burn::tensor::activation::leaky_relu;
 use burn::tensor::module::interpolate;
 use burn::tensor::ops::{InterpolateMode, InterpolateOptions, PadMode};
@@ -231,7 +231,7 @@ impl Residual {
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
         let y = match (&self.conv, &self.conv_transpose) {
             (Some(c), _) => conv2d(c, x.clone()),
-            (None, Some(ct)) => ct.forward(x.clone()),
+            (None, Some(ct)) => conv_transpose2d(ct, x.clone()),
             (None, None) => x.clone(),
         };
         let y = leaky_relu(self.norm.forward(y), LEAKY_RELU_SLOPE);

@@ -227,3 +227,83 @@ fn kernel_convolution_matches_burns_output_and_gradients() {
         }
     }
 }
+
+#[test]
+fn kernel_transposed_convolution_matches_burns_output_and_gradients() {
+    use bhu_perception::kernels::conv::conv_transpose2d;
+    use burn::nn::conv::{ConvTranspose2d, ConvTranspose2dConfig};
+    let device = Device::flex().autodiff();
+    // (x shape, C_out, kernel, stride, padding, output padding, dilation)
+    let cases: [([usize; 4], usize, [usize; 2], usize, usize, usize, usize); 4] = [
+        // The temporal decoder's up block: 3×3, stride 2, padding 1, output padding 1.
+        ([1, 4, 5, 6], 3, [3, 3], 2, 1, 1, 1),
+        ([2, 3, 4, 4], 5, [3, 3], 1, 1, 0, 1),
+        ([2, 2, 3, 5], 3, [4, 4], 4, 0, 0, 1),
+        ([1, 3, 4, 3], 2, [3, 2], 2, 0, 1, 2),
+    ];
+    for (idx, &(xs, cout, k, s, p, op, d)) in cases.iter().enumerate() {
+        let [n, cin, h, w] = xs;
+        let mut conv: ConvTranspose2d = ConvTranspose2dConfig::new([cin, cout], k)
+            .with_stride([s, s])
+            .with_padding([p, p])
+            .with_padding_out([op, op])
+            .with_dilation([d, d])
+            .init(&device);
+        conv.weight = Param::from_tensor(Tensor::from_data(
+            TensorData::new(
+                uniform(30 + idx as u64, cin * cout * k[0] * k[1], -0.5, 0.5),
+                [cin, cout, k[0], k[1]],
+            ),
+            &device,
+        ));
+        conv.bias = Some(Param::from_tensor(Tensor::from_data(
+            TensorData::new(uniform(60 + idx as u64, cout, -0.5, 0.5), [cout]),
+            &device,
+        )));
+        let x_data = uniform(90 + idx as u64, n * cin * h * w, -1.0, 1.0);
+        let run = |kernel: bool| {
+            let x =
+                Tensor::<4>::from_data(TensorData::new(x_data.clone(), xs), &device).require_grad();
+            let out = if kernel {
+                conv_transpose2d(&conv, x.clone())
+            } else {
+                conv.forward(x.clone())
+            };
+            let dims = out.dims();
+            let coef = uniform(120 + idx as u64, dims.iter().product(), -1.0, 1.0);
+            let coef = Tensor::<4>::from_data(TensorData::new(coef, dims), &device);
+            let grads = (out.clone() * coef).sum().backward();
+            (
+                dims,
+                [
+                    to_vec(out),
+                    to_vec(x.grad(&grads).expect("input gradient")),
+                    to_vec(conv.weight.val().grad(&grads).expect("weight gradient")),
+                    to_vec(
+                        conv.bias
+                            .as_ref()
+                            .unwrap()
+                            .val()
+                            .grad(&grads)
+                            .expect("bias gradient"),
+                    ),
+                ],
+            )
+        };
+        let (dims_k, ours) = run(true);
+        let (dims_b, burns) = run(false);
+        assert_eq!(dims_k, dims_b, "case {idx}: output shape");
+        for (what, (a, b)) in ["output", "d/dx", "d/dW", "d/db"]
+            .iter()
+            .zip(ours.iter().zip(&burns))
+        {
+            assert_eq!(a.len(), b.len(), "case {idx} {what}");
+            for (i, (u, v)) in a.iter().zip(b).enumerate() {
+                assert!(
+                    (u - v).abs() <= 1e-4 * (1.0 + v.abs()),
+                    "case {idx} {what}[{i}]: kernel {u} vs burn {v}"
+                );
+            }
+        }
+    }
+}

@@ -19,7 +19,7 @@ use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
 use burn::backend::flex::FlexTensor;
 use burn::backend::tensor::FloatTensor;
 use burn::backend::{backend_extension, Autodiff, Backend, Dispatch, Flex, TensorMetadata};
-use burn::nn::conv::Conv2d;
+use burn::nn::conv::{Conv2d, ConvTranspose2d};
 use burn::nn::PaddingConfig2d;
 use burn::tensor::ops::ConvOptions;
 use burn::tensor::Tensor;
@@ -41,6 +41,20 @@ pub trait Conv2dBackend: Backend {
     fn conv2d_no_bias(
         x: FloatTensor<Self>,
         weight: FloatTensor<Self>,
+        options: ConvOptions<2>,
+    ) -> FloatTensor<Self>;
+
+    /// The transposed convolution of the convolution `options` (the adjoint of
+    /// [`conv2d_no_bias`](Self::conv2d_no_bias) w.r.t. its input), `groups = 1`, no bias.
+    ///
+    /// # Shapes
+    /// - `x`: `[N, C_in, H, W]`
+    /// - `weight`: `[C_in, C_out, k_h, k_w]` (burn's and PyTorch's layout)
+    /// - `out_shape`: `[N, C_out, H_out, W_out]`, `H_out = (H − 1)·s − 2p + d(k − 1) + p_out + 1`
+    fn conv_transpose2d_no_bias(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        out_shape: [usize; 4],
         options: ConvOptions<2>,
     ) -> FloatTensor<Self>;
 }
@@ -132,30 +146,46 @@ impl Geometry {
         (iy >= 0 && iy < self.h as isize).then_some(iy as usize)
     }
 
+    /// The output columns `ox` whose input column `ox·s_x + j·d_x − p_x` lies inside the
+    /// input, and the input column of the first one.
     #[inline]
-    fn input_col(&self, ox: usize, j: usize) -> Option<usize> {
-        let ix = (ox * self.stride[1] + j * self.dilation[1]) as isize - self.pad[1] as isize;
-        (ix >= 0 && ix < self.w as isize).then_some(ix as usize)
+    fn valid_cols(&self, j: usize) -> (std::ops::Range<usize>, usize) {
+        let (sx, off) = (
+            self.stride[1] as isize,
+            (j * self.dilation[1]) as isize - self.pad[1] as isize,
+        );
+        // ox·sx + off ≥ 0 and ≤ w − 1.
+        let lo = if off >= 0 { 0 } else { (-off + sx - 1) / sx };
+        let hi = (self.w as isize - 1 - off).div_euclid(sx) + 1;
+        let (lo, hi) = (lo.max(0) as usize, (hi.max(0) as usize).min(self.wo));
+        if lo >= hi {
+            return (0..0, 0);
+        }
+        (lo..hi, (lo as isize * sx + off) as usize)
     }
 
     /// im2col of output rows `r0 .. r0 + r` of one image: `cols[(ci, i, j), pos]`, `[kk × r·wo]`.
-    fn fill_cols(&self, x_img: &[f32], r0: usize, r: usize, cols: &mut [f32]) {
-        let (h, w, wo) = (self.h, self.w, self.wo);
+    fn fill_cols(&self, x_img: &[f32], r0: usize, r: usize, out_cols: &mut [f32]) {
+        let (h, w, wo, sx) = (self.h, self.w, self.wo, self.stride[1]);
         let np = r * wo;
-        cols.fill(0.0);
+        out_cols.fill(0.0);
         for ci in 0..self.cin {
             let plane = &x_img[ci * h * w..][..h * w];
             for i in 0..self.kh {
                 for j in 0..self.kw {
-                    let dst = &mut cols[((ci * self.kh + i) * self.kw + j) * np..][..np];
+                    let (cols, ix0) = self.valid_cols(j);
+                    let dst = &mut out_cols[((ci * self.kh + i) * self.kw + j) * np..][..np];
                     for (rr, oy) in (r0..r0 + r).enumerate() {
                         let Some(iy) = self.input_row(oy, i) else {
                             continue;
                         };
                         let src = &plane[iy * w..][..w];
-                        for (ox, o) in dst[rr * wo..][..wo].iter_mut().enumerate() {
-                            if let Some(ix) = self.input_col(ox, j) {
-                                *o = src[ix];
+                        let out = &mut dst[rr * wo..][cols.clone()];
+                        if sx == 1 {
+                            out.copy_from_slice(&src[ix0..ix0 + out.len()]);
+                        } else {
+                            for (o, v) in out.iter_mut().zip(src[ix0..].iter().step_by(sx)) {
+                                *o = *v;
                             }
                         }
                     }
@@ -166,22 +196,28 @@ impl Geometry {
 
     /// col2im, the adjoint of [`fill_cols`](Self::fill_cols) for a block of `cb` channels:
     /// adds `cols[(c, i, j), pos]` into `dx[c, iy, ix]`.
-    fn add_cols(&self, cols: &[f32], cb: usize, r0: usize, r: usize, dx: &mut [f32]) {
-        let (h, w, wo) = (self.h, self.w, self.wo);
+    fn add_cols(&self, in_cols: &[f32], cb: usize, r0: usize, r: usize, dx: &mut [f32]) {
+        let (h, w, wo, sx) = (self.h, self.w, self.wo, self.stride[1]);
         let np = r * wo;
         for cl in 0..cb {
             let plane = &mut dx[cl * h * w..][..h * w];
             for i in 0..self.kh {
                 for j in 0..self.kw {
-                    let src = &cols[((cl * self.kh + i) * self.kw + j) * np..][..np];
+                    let (cols, ix0) = self.valid_cols(j);
+                    let src = &in_cols[((cl * self.kh + i) * self.kw + j) * np..][..np];
                     for (rr, oy) in (r0..r0 + r).enumerate() {
                         let Some(iy) = self.input_row(oy, i) else {
                             continue;
                         };
-                        let row = &mut plane[iy * w..][..w];
-                        for (ox, v) in src[rr * wo..][..wo].iter().enumerate() {
-                            if let Some(ix) = self.input_col(ox, j) {
-                                row[ix] += v;
+                        let row = &mut plane[iy * w..][ix0..];
+                        let vals = &src[rr * wo..][cols.clone()];
+                        if sx == 1 {
+                            for (o, v) in row.iter_mut().zip(vals) {
+                                *o += v;
+                            }
+                        } else {
+                            for (o, v) in row.iter_mut().step_by(sx).zip(vals) {
+                                *o += v;
                             }
                         }
                     }
@@ -433,6 +469,16 @@ impl Conv2dBackend for Flex {
         let (out, shape) = conv2d_forward_f32(&f32_data(&x), xs, &f32_data(&weight), ws, &options);
         flex_tensor(out, &shape)
     }
+
+    fn conv_transpose2d_no_bias(
+        x: FlexTensor,
+        weight: FlexTensor,
+        out_shape: [usize; 4],
+        options: ConvOptions<2>,
+    ) -> FlexTensor {
+        // The input gradient of the convolution out_shape → x.shape.
+        Self::conv2d_x_grad(x, weight, out_shape, options)
+    }
 }
 
 impl Conv2dGrad for Flex {
@@ -500,6 +546,28 @@ impl<B: Backend + Conv2dGrad> Backward<B, 2> for Conv2dStep {
     }
 }
 
+#[derive(Debug)]
+struct ConvTranspose2dStep;
+
+impl<B: Backend + Conv2dBackend + Conv2dGrad> Backward<B, 2> for ConvTranspose2dStep {
+    type State = (FloatTensor<B>, FloatTensor<B>, ConvOptions<2>);
+
+    fn backward(self, ops: Ops<Self::State, 2>, grads: &mut Gradients, _: &mut Checkpointer) {
+        let [node_x, node_weight] = ops.parents;
+        let grad = grads.consume::<B>(&ops.node);
+        let (x, weight, options) = ops.state;
+        let ws = weight.shape().to_vec();
+        if let Some(node) = node_weight {
+            // The weight gradient of the convolution whose input gradient this is.
+            let dw = B::conv2d_weight_grad(grad.clone(), x, [ws[2], ws[3]], options.clone());
+            grads.register::<B>(node.id, dw);
+        }
+        if let Some(node) = node_x {
+            grads.register::<B>(node.id, B::conv2d_no_bias(grad, weight, options));
+        }
+    }
+}
+
 impl<B, C> Conv2dBackend for Autodiff<B, C>
 where
     B: Backend + Conv2dBackend + Conv2dGrad,
@@ -523,6 +591,33 @@ where
             OpsKind::UnTracked(prep) => prep.finish(B::conv2d_no_bias(x, weight, options)),
         }
     }
+
+    fn conv_transpose2d_no_bias(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        out_shape: [usize; 4],
+        options: ConvOptions<2>,
+    ) -> FloatTensor<Self> {
+        let prep = ConvTranspose2dStep
+            .prepare::<C>([x.node(), weight.node()])
+            .compute_bound()
+            .stateful();
+        let (x, weight) = (x.into_primitive(), weight.into_primitive());
+        match prep {
+            OpsKind::Tracked(prep) => {
+                let out = B::conv_transpose2d_no_bias(
+                    x.clone(),
+                    weight.clone(),
+                    out_shape,
+                    options.clone(),
+                );
+                prep.finish((x, weight, options), out)
+            }
+            OpsKind::UnTracked(prep) => {
+                prep.finish(B::conv_transpose2d_no_bias(x, weight, out_shape, options))
+            }
+        }
+    }
 }
 
 /// `conv.forward(x)`, through [`Conv2dBackend`] on Flex devices for ungrouped convolutions
@@ -544,6 +639,42 @@ pub fn conv2d(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
     let out = Tensor::<4>::from_dispatch(<Dispatch as Conv2dBackend>::conv2d_no_bias(
         x.into_dispatch(),
         conv.weight.val().into_dispatch(),
+        options,
+    ));
+    match &conv.bias {
+        Some(bias) => {
+            let c = bias.dims()[0];
+            out + bias.val().reshape([1, c, 1, 1])
+        }
+        None => out,
+    }
+}
+
+/// `conv.forward(x)` for a transposed convolution, through
+/// [`Conv2dBackend::conv_transpose2d_no_bias`] on Flex devices (`groups = 1`) and burn's own
+/// operation elsewhere.
+///
+/// # Shapes
+/// `x` `[N, C_in, H, W]` → `[N, C_out, (H − 1)·s − 2p + d(k − 1) + p_out + 1, …]`
+pub fn conv_transpose2d(conv: &ConvTranspose2d, x: Tensor<4>) -> Tensor<4> {
+    if conv.groups != 1 || !super::is_flex(&x.device()) {
+        return conv.forward(x);
+    }
+    let [n, _, h, w] = x.dims();
+    let [_, cout, kh, kw] = conv.weight.dims();
+    let size = |len: usize, d: usize| {
+        ((len.max(1) - 1) * conv.stride[d]
+            + conv.dilation[d] * ([kh, kw][d] - 1)
+            + conv.padding_out[d]
+            + 1)
+        .saturating_sub(2 * conv.padding[d])
+    };
+    let out_shape = [n, cout, size(h, 0), size(w, 1)];
+    let options = ConvOptions::new(conv.stride, conv.padding, conv.dilation, 1);
+    let out = Tensor::<4>::from_dispatch(<Dispatch as Conv2dBackend>::conv_transpose2d_no_bias(
+        x.into_dispatch(),
+        conv.weight.val().into_dispatch(),
+        out_shape,
         options,
     ));
     match &conv.bias {
