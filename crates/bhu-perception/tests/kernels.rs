@@ -234,7 +234,8 @@ fn kernel_transposed_convolution_matches_burns_output_and_gradients() {
     use burn::nn::conv::{ConvTranspose2d, ConvTranspose2dConfig};
     let device = Device::flex().autodiff();
     // (x shape, C_out, kernel, stride, padding, output padding, dilation)
-    let cases: [([usize; 4], usize, [usize; 2], usize, usize, usize, usize); 4] = [
+    type Case = ([usize; 4], usize, [usize; 2], usize, usize, usize, usize);
+    let cases: [Case; 4] = [
         // The temporal decoder's up block: 3×3, stride 2, padding 1, output padding 1.
         ([1, 4, 5, 6], 3, [3, 3], 2, 1, 1, 1),
         ([2, 3, 4, 4], 5, [3, 3], 1, 1, 0, 1),
