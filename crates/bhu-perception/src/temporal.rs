@@ -30,9 +30,9 @@ use burn::nn::pool::{MaxPool2d, MaxPool2dConfig};
 use burn::nn::{BatchNorm, BatchNormConfig, PaddingConfig2d};
 
 use crate::kernels::conv::{conv2d, conv_transpose2d};
-use burn::tensor::activation::leaky_relu;
-use burn::tensor::module::interpolate;
-use burn::tensor::ops::{InterpolateMode, InterpolateOptions, PadMode};
+use crate::kernels::pointwise::{activate, Activation};
+use crate::kernels::resize::resize_bilinear;
+use burn::tensor::ops::PadMode;
 use burn::tensor::{Device, Tensor, TensorData};
 
 /// Negative slope of every LeakyReLU (PyTorch's default, used by PowerBEV).
@@ -234,7 +234,10 @@ impl Residual {
             (None, Some(ct)) => conv_transpose2d(ct, x.clone()),
             (None, None) => x.clone(),
         };
-        let y = leaky_relu(self.norm.forward(y), LEAKY_RELU_SLOPE);
+        let y = activate(
+            self.norm.forward(y),
+            Activation::LeakyRelu(LEAKY_RELU_SLOPE as f32),
+        );
         let (Some(skip_conv), Some(skip_norm)) = (&self.skip_conv, &self.skip_norm) else {
             return y + x;
         };
@@ -260,12 +263,7 @@ impl Residual {
 }
 
 fn bilinear(x: Tensor<4>, size: [usize; 2], align_corners: bool) -> Tensor<4> {
-    interpolate(
-        x,
-        InterpolateOptions::new(InterpolateMode::Bilinear)
-            .with_align_corners(align_corners)
-            .with_output_size(size),
-    )
+    resize_bilinear(x, size, align_corners)
 }
 
 /// A chain of [`Residual`] blocks (`nn.Sequential`).

@@ -308,3 +308,101 @@ fn kernel_transposed_convolution_matches_burns_output_and_gradients() {
         }
     }
 }
+
+/// Output and input gradient of `f` on `x_data`, weighted by `coef` in the loss.
+fn value_and_grad<const D: usize>(
+    x_data: &[f32],
+    shape: [usize; D],
+    f: impl Fn(Tensor<D>) -> Tensor<D>,
+) -> (Vec<f32>, Vec<f32>) {
+    let device = Device::flex().autodiff();
+    let x = Tensor::<D>::from_data(TensorData::new(x_data.to_vec(), shape), &device).require_grad();
+    let out = f(x.clone());
+    let dims = out.dims();
+    let coef = uniform(77, dims.iter().product(), -1.0, 1.0);
+    let grads = (out.clone() * Tensor::<D>::from_data(TensorData::new(coef, dims), &device))
+        .sum()
+        .backward();
+    (to_vec(out), to_vec(x.grad(&grads).expect("input gradient")))
+}
+
+fn assert_all_close(a: &[f32], b: &[f32], tol: f32, what: &str) {
+    assert_eq!(a.len(), b.len(), "{what}: lengths");
+    for (i, (u, v)) in a.iter().zip(b).enumerate() {
+        assert!(
+            (u - v).abs() <= tol * (1.0 + v.abs()),
+            "{what}[{i}]: kernel {u} vs burn {v}"
+        );
+    }
+}
+
+#[test]
+fn kernel_activations_match_burns_values_and_gradients() {
+    use bhu_perception::kernels::pointwise::{activate, Activation};
+    // Values over [−4, 4] and two exact zeros, leaky ReLU's kink.
+    let mut x = uniform(5, 3 * 4 * 50, -4.0, 4.0);
+    let zeros = [3, 100];
+    for &i in &zeros {
+        x[i] = 0.0;
+    }
+    let shape = [3, 4, 50];
+    let coef = uniform(77, x.len(), -1.0, 1.0);
+    for (activation, tol) in [
+        (Activation::LeakyRelu(0.01), 1e-6),
+        (Activation::Gelu, 1e-5),
+    ] {
+        let (ko, mut kg) = value_and_grad(&x, shape, |t| activate(t, activation));
+        let (bo, mut bg) = value_and_grad(&x, shape, |t| match activation {
+            Activation::LeakyRelu(a) => burn::tensor::activation::leaky_relu(t, a as f64),
+            Activation::Gelu => burn::tensor::activation::gelu(t),
+        });
+        assert_all_close(&ko, &bo, tol, &format!("{activation:?} output"));
+        if let Activation::LeakyRelu(a) = activation {
+            // At x = 0 the kernel takes PyTorch's derivative α (`x > 0 ? 1 : α`, which PowerBEV
+            // trains with); burn's leaky_relu takes 1 there. Elsewhere they agree.
+            for &i in &zeros {
+                let want = a * coef[i];
+                assert!(
+                    (kg[i] - want).abs() < 1e-7,
+                    "d/dx at 0: {} vs α·g {want}",
+                    kg[i]
+                );
+                kg[i] = 0.0;
+                bg[i] = 0.0;
+            }
+        }
+        assert_all_close(&kg, &bg, tol, &format!("{activation:?} gradient"));
+    }
+}
+
+#[test]
+fn kernel_bilinear_resize_matches_burns_values_and_gradients() {
+    use bhu_perception::kernels::resize::resize_bilinear;
+    use burn::tensor::module::interpolate;
+    use burn::tensor::ops::{InterpolateMode, InterpolateOptions};
+    // ×2 (the decoders' up-sampling), odd targets (the U-Net's skips), shrinking, size 1.
+    let cases: [([usize; 4], [usize; 2]); 5] = [
+        ([2, 3, 5, 7], [10, 14]),
+        ([1, 2, 4, 4], [7, 9]),
+        ([1, 2, 9, 8], [4, 3]),
+        ([2, 1, 3, 5], [1, 5]),
+        ([1, 1, 1, 1], [3, 2]),
+    ];
+    for (idx, (xs, size)) in cases.into_iter().enumerate() {
+        let x = uniform(40 + idx as u64, xs.iter().product(), -1.0, 1.0);
+        for align_corners in [false, true] {
+            let (ko, kg) = value_and_grad(&x, xs, |t| resize_bilinear(t, size, align_corners));
+            let (bo, bg) = value_and_grad(&x, xs, |t| {
+                interpolate(
+                    t,
+                    InterpolateOptions::new(InterpolateMode::Bilinear)
+                        .with_align_corners(align_corners)
+                        .with_output_size(size),
+                )
+            });
+            let what = format!("case {idx} align_corners {align_corners}");
+            assert_all_close(&ko, &bo, 1e-5, &format!("{what} output"));
+            assert_all_close(&kg, &bg, 1e-5, &format!("{what} gradient"));
+        }
+    }
+}

@@ -28,8 +28,6 @@ use burn::nn::{BatchNorm, BatchNormConfig, PaddingConfig2d};
 
 use crate::kernels::conv::conv2d;
 use burn::tensor::activation::{log_sigmoid, relu, sigmoid};
-use burn::tensor::module::interpolate;
-use burn::tensor::ops::{InterpolateMode, InterpolateOptions};
 use burn::tensor::{Device, Tensor, TensorData};
 
 /// Configuration of [`ImportanceNet`] and its loss.
@@ -159,12 +157,7 @@ impl ImportanceNet {
         for b in &self.blocks {
             x = relu(b.norm.forward(conv2d(&b.conv, x)));
         }
-        interpolate(
-            conv2d(&self.head, x),
-            InterpolateOptions::new(InterpolateMode::Bilinear)
-                .with_align_corners(false)
-                .with_output_size([h, w]),
-        )
+        crate::kernels::resize::resize_bilinear(conv2d(&self.head, x), [h, w], false)
     }
 
     /// The importance map σ(logits) ∈ (0, 1) (not `map`: that is `Module::map`).

@@ -14,6 +14,8 @@
 
 pub mod conv;
 pub mod deform;
+pub mod pointwise;
+pub mod resize;
 
 use burn::backend::DispatchDevice;
 use burn::tensor::Device;

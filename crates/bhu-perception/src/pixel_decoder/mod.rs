@@ -18,8 +18,6 @@ use burn::nn::{
     GroupNorm, GroupNormConfig, Initializer, LayerNormConfig, Linear, LinearConfig, PaddingConfig2d,
 };
 use burn::tensor::activation::relu;
-use burn::tensor::module::interpolate;
-use burn::tensor::ops::{InterpolateMode, InterpolateOptions};
 use burn::tensor::{Device, Tensor, TensorData};
 
 /// A convolution followed by GroupNorm.
@@ -284,11 +282,10 @@ impl PixelDecoder {
 
         let lateral = self.lateral.forward(res2);
         let [_, _, h2, w2] = lateral.dims();
-        let up = interpolate(
+        let up = crate::kernels::resize::resize_bilinear(
             multi_scale_features[0].clone(),
-            InterpolateOptions::new(InterpolateMode::Bilinear)
-                .with_align_corners(false)
-                .with_output_size([h2, w2]),
+            [h2, w2],
+            false,
         );
         let y = relu(self.output_conv.forward(lateral + up));
         PixelDecoderOutput {

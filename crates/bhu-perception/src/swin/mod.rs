@@ -14,7 +14,9 @@ pub use config::{SwinConfig, SwinConfigError, PRESETS};
 use burn::module::{Module, Param};
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::{Initializer, LayerNorm, LayerNormConfig, Linear, LinearConfig};
-use burn::tensor::activation::{gelu, softmax};
+use burn::tensor::activation::softmax;
+
+use crate::kernels::pointwise::{activate, Activation};
 use burn::tensor::ops::PadMode;
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use window::{relative_position_index, shifted_window_mask, window_partition, window_reverse};
@@ -158,7 +160,8 @@ impl Mlp {
     /// # Shapes
     /// `[..., C]` → `[..., C]`
     pub fn forward<const D: usize>(&self, x: Tensor<D>) -> Tensor<D> {
-        self.fc2.forward(gelu(self.fc1.forward(x)))
+        self.fc2
+            .forward(activate(self.fc1.forward(x), Activation::Gelu))
     }
 }
 
