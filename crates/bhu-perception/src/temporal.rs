@@ -30,6 +30,7 @@ use burn::nn::pool::{MaxPool2d, MaxPool2dConfig};
 use burn::nn::{BatchNorm, BatchNormConfig, PaddingConfig2d};
 
 use crate::kernels::conv::{conv2d, conv_transpose2d};
+use crate::kernels::norm::batch_norm;
 use crate::kernels::pointwise::{activate, Activation};
 use crate::kernels::resize::resize_bilinear;
 use burn::tensor::ops::PadMode;
@@ -190,7 +191,7 @@ fn conv(cin: usize, cout: usize, k: usize, stride: usize, bias: bool, device: &D
         .init(device)
 }
 
-fn batch_norm(c: usize, device: &Device) -> BatchNorm {
+fn new_batch_norm(c: usize, device: &Device) -> BatchNorm {
     BatchNormConfig::new(c).init(device)
 }
 
@@ -216,9 +217,9 @@ impl Residual {
         Self {
             conv: conv_s,
             conv_transpose: conv_t,
-            norm: batch_norm(cout, device),
+            norm: new_batch_norm(cout, device),
             skip_conv: project.then(|| conv(cin, cout, 1, 1, false, device)),
-            skip_norm: project.then(|| batch_norm(cout, device)),
+            skip_norm: project.then(|| new_batch_norm(cout, device)),
             skip_pool: (resample == Resample::Down).then(|| MaxPool2dConfig::new([2, 2]).init()),
             downsample: resample == Resample::Down,
             upsample: resample == Resample::Up,
@@ -235,7 +236,7 @@ impl Residual {
             (None, None) => x.clone(),
         };
         let y = activate(
-            self.norm.forward(y),
+            batch_norm(&self.norm, y),
             Activation::LeakyRelu(LEAKY_RELU_SLOPE as f32),
         );
         let (Some(skip_conv), Some(skip_norm)) = (&self.skip_conv, &self.skip_norm) else {
@@ -258,7 +259,7 @@ impl Residual {
         } else {
             x
         };
-        y + skip_norm.forward(conv2d(skip_conv, s))
+        y + batch_norm(skip_norm, conv2d(skip_conv, s))
     }
 }
 

@@ -406,3 +406,85 @@ fn kernel_bilinear_resize_matches_burns_values_and_gradients() {
         }
     }
 }
+
+#[test]
+fn kernel_batch_norm_matches_burns_training_forward_backward_and_running_statistics() {
+    use bhu_perception::kernels::norm::batch_norm;
+    use burn::nn::BatchNormConfig;
+    let device = Device::flex().autodiff();
+    for (idx, shape) in [[2usize, 3, 5, 7], [1, 4, 6, 6], [3, 2, 1, 9]]
+        .into_iter()
+        .enumerate()
+    {
+        let c = shape[1];
+        // A fresh layer per run: clones share their running statistics.
+        let new_bn = || {
+            let mut bn = BatchNormConfig::new(c).init(&device);
+            bn.gamma = Param::from_tensor(Tensor::from_data(
+                TensorData::new(uniform(10 + idx as u64, c, 0.5, 1.5), [c]),
+                &device,
+            ));
+            bn.beta = Param::from_tensor(Tensor::from_data(
+                TensorData::new(uniform(20 + idx as u64, c, -0.5, 0.5), [c]),
+                &device,
+            ));
+            bn
+        };
+        // Non-zero means, so centring matters.
+        let x_data = uniform(30 + idx as u64, shape.iter().product(), -1.0, 3.0);
+        let coef = uniform(40 + idx as u64, shape.iter().product(), -1.0, 1.0);
+        let run = |kernel: bool| {
+            let bn = new_bn();
+            let x = Tensor::<4>::from_data(TensorData::new(x_data.clone(), shape), &device)
+                .require_grad();
+            // Two steps, so the second sees updated running statistics.
+            let mut outs = Vec::new();
+            for _ in 0..2 {
+                let out = if kernel {
+                    batch_norm(&bn, x.clone())
+                } else {
+                    bn.forward(x.clone())
+                };
+                outs.push(out);
+            }
+            let loss = outs
+                .iter()
+                .map(|o| {
+                    (o.clone()
+                        * Tensor::<4>::from_data(TensorData::new(coef.clone(), shape), &device))
+                    .sum()
+                })
+                .reduce(|a, b| a + b)
+                .unwrap();
+            let grads = loss.backward();
+            [
+                to_vec(outs[0].clone()),
+                to_vec(x.grad(&grads).expect("input gradient")),
+                to_vec(bn.gamma.val().grad(&grads).expect("γ gradient")),
+                to_vec(bn.beta.val().grad(&grads).expect("β gradient")),
+                to_vec(bn.running_mean.value()),
+                to_vec(bn.running_var.value()),
+            ]
+        };
+        let ours = run(true);
+        let burns = run(false);
+        for (what, (a, b)) in [
+            "output",
+            "d/dx",
+            "d/dγ",
+            "d/dβ",
+            "running mean",
+            "running var",
+        ]
+        .iter()
+        .zip(ours.iter().zip(&burns))
+        {
+            assert_all_close(a, b, 1e-4, &format!("case {idx} {what}"));
+        }
+        // The running mean moved off its initial zeros.
+        assert!(
+            ours[4].iter().any(|v| v.abs() > 0.05),
+            "case {idx}: running mean not updated"
+        );
+    }
+}

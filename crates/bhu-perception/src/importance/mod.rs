@@ -155,7 +155,10 @@ impl ImportanceNet {
         let [_, _, h, w] = images.dims();
         let mut x = images;
         for b in &self.blocks {
-            x = relu(b.norm.forward(conv2d(&b.conv, x)));
+            x = relu(crate::kernels::norm::batch_norm(
+                &b.norm,
+                conv2d(&b.conv, x),
+            ));
         }
         crate::kernels::resize::resize_bilinear(conv2d(&self.head, x), [h, w], false)
     }

@@ -14,6 +14,7 @@
 
 pub mod conv;
 pub mod deform;
+pub mod norm;
 pub mod pointwise;
 pub mod resize;
 
