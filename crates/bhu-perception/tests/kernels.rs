@@ -488,3 +488,90 @@ fn kernel_batch_norm_matches_burns_training_forward_backward_and_running_statist
         );
     }
 }
+
+#[test]
+fn kernels_give_identical_bits_on_one_and_three_threads() {
+    use bhu_perception::deform::ms_deform_attn_core;
+    use bhu_perception::kernels::norm::batch_norm;
+    use bhu_perception::kernels::pointwise::{activate, Activation};
+    use bhu_perception::kernels::resize::resize_bilinear;
+    use burn::nn::BatchNormConfig;
+    // Every kernel, forward and backward, on shapes big enough to be split into many parallel
+    // pieces (several conv row blocks, many deformable-attention heads).
+    let run = || {
+        let device = Device::flex().autodiff();
+        let t = |seed: u64, shape: [usize; 4], lo: f32, hi: f32| {
+            Tensor::<4>::from_data(
+                TensorData::new(uniform(seed, shape.iter().product(), lo, hi), shape),
+                &device,
+            )
+            .require_grad()
+        };
+        let x = t(1, [2, 6, 80, 110], -1.0, 1.0);
+        let mut conv = Conv2dConfig::new([6, 8], [3, 3])
+            .with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1))
+            .init(&device);
+        // Fixed weights: other tests of this binary draw from burn's global generator.
+        conv.weight = Param::from_tensor(Tensor::from_data(
+            TensorData::new(uniform(6, 8 * 6 * 9, -0.3, 0.3), [8, 6, 3, 3]),
+            &device,
+        ));
+        conv.bias = None;
+        let bn = BatchNormConfig::new(8).init(&device);
+        let y = batch_norm(&bn, conv2d(&conv, x.clone()));
+        let y = activate(y, Activation::Gelu);
+        let y = resize_bilinear(y, [57, 63], false);
+        // Deformable attention: 2 images, 3 levels, 4 heads of 8 channels, 50 queries.
+        let shapes = [(12, 16), (6, 8), (3, 4)];
+        let s: usize = shapes.iter().map(|&(h, w)| h * w).sum();
+        let value = t(2, [2, s, 4, 8], -1.0, 1.0);
+        let loc = Tensor::<6>::from_data(
+            TensorData::new(
+                uniform(3, 2 * 50 * 4 * 3 * 4 * 2, -0.1, 1.1),
+                [2, 50, 4, 3, 4, 2],
+            ),
+            &device,
+        )
+        .require_grad();
+        let att = Tensor::<5>::from_data(
+            TensorData::new(uniform(4, 2 * 50 * 4 * 3 * 4, 0.0, 1.0), [2, 50, 4, 3, 4]),
+            &device,
+        )
+        .require_grad();
+        let z = ms_deform_attn_core(value.clone(), &shapes, loc.clone(), att.clone());
+        let loss = (y.clone() * y.clone()).sum() + (z.clone() * z.clone()).sum();
+        let grads = loss.backward();
+        vec![
+            to_vec(y),
+            to_vec(z),
+            to_vec(x.grad(&grads).unwrap()),
+            to_vec(conv.weight.val().grad(&grads).unwrap()),
+            to_vec(bn.gamma.val().grad(&grads).unwrap()),
+            to_vec(value.grad(&grads).unwrap()),
+            to_vec(loc.grad(&grads).unwrap()),
+            to_vec(att.grad(&grads).unwrap()),
+        ]
+    };
+    let pool = |n: usize| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build()
+            .unwrap()
+    };
+    // Same seeds in both pools: the layers' random initialisation is drawn in the same order.
+    let one = pool(1).install(|| {
+        Device::flex().autodiff().seed(5);
+        run()
+    });
+    let three = pool(3).install(|| {
+        Device::flex().autodiff().seed(5);
+        run()
+    });
+    for (k, (a, b)) in one.iter().zip(&three).enumerate() {
+        let same = a.iter().zip(b).all(|(u, v)| u.to_bits() == v.to_bits());
+        assert!(
+            same && a.len() == b.len(),
+            "result {k} differs between 1 and 3 threads"
+        );
+    }
+}
