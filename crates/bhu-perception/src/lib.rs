@@ -1,10 +1,15 @@
 //! bhu's ground-server perception models, on burn 0.22 (see `FRAMEWORK.md`).
 //!
-//! This first increment holds the Swin Transformer backbone ([`swin`]). The MaskDINO pixel
-//! decoder, lift-splat, fusion, temporal decoder and losses follow.
+//! The model ([`model::BhuModel`]): the receiver's Gaussian interpolation ([`interp`]) → Swin
+//! backbone ([`swin`]) → MaskDINO pixel decoder ([`pixel_decoder`], [`deform`]) → lift–splat
+//! into BEV with fusion by summation ([`lift`]) → PowerBEV temporal decoder ([`temporal`]) →
+//! losses ([`loss`]); configuration ([`config`]), data ([`data`]), training ([`train`]),
+//! evaluation ([`eval`]), checkpoints ([`checkpoint`]) and the onboard importance network
+//! ([`importance`]).
 //!
 //! Devices: the model code is device-agnostic; `burn::tensor::Device::flex()` is the CPU, the
-//! `gpu` feature enables burn's Vulkan backend and `cuda` its CUDA backend.
+//! `gpu` feature enables burn's Vulkan backend and `cuda` its CUDA backend. On the CPU the hot
+//! operations run through bhu's own kernels ([`kernels`]); other devices use burn's operations.
 
 pub mod checkpoint;
 pub mod config;
