@@ -19,13 +19,14 @@ use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
 use burn::backend::flex::FlexTensor;
 use burn::backend::tensor::FloatTensor;
 use burn::backend::{backend_extension, Autodiff, Backend, Dispatch, Flex, TensorMetadata};
+use burn::module::Param;
 use burn::nn::conv::{Conv2d, ConvTranspose2d};
 use burn::nn::PaddingConfig2d;
 use burn::tensor::ops::ConvOptions;
 use burn::tensor::Tensor;
 use rayon::prelude::*;
 
-use super::{f32_data, flex_tensor};
+use super::{dims4, f32_data, flex_tensor};
 
 /// Output positions per block of the weight gradient (a whole number of rows, at least one).
 const BLOCK_POSITIONS: usize = 4096;
@@ -452,13 +453,6 @@ pub fn conv2d_weight_grad_f32(
     total
 }
 
-fn dims4(t: &FlexTensor, what: &str) -> [usize; 4] {
-    let s = t.shape();
-    let d: Vec<usize> = s.to_vec();
-    d.try_into()
-        .unwrap_or_else(|d| panic!("{what} must be 4-D, got {d:?}"))
-}
-
 impl Conv2dBackend for Flex {
     fn conv2d_no_bias(x: FlexTensor, weight: FlexTensor, options: ConvOptions<2>) -> FlexTensor {
         let (xs, ws) = (dims4(&x, "input"), dims4(&weight, "weight"));
@@ -641,13 +635,7 @@ pub fn conv2d(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
         conv.weight.val().into_dispatch(),
         options,
     ));
-    match &conv.bias {
-        Some(bias) => {
-            let c = bias.dims()[0];
-            out + bias.val().reshape([1, c, 1, 1])
-        }
-        None => out,
-    }
+    add_channel_bias(out, conv.bias.as_ref())
 }
 
 /// `conv.forward(x)` for a transposed convolution, through
@@ -677,7 +665,12 @@ pub fn conv_transpose2d(conv: &ConvTranspose2d, x: Tensor<4>) -> Tensor<4> {
         out_shape,
         options,
     ));
-    match &conv.bias {
+    add_channel_bias(out, conv.bias.as_ref())
+}
+
+/// `out + bias` broadcast over `[N, C, H, W]` (the bias of a convolution, per output channel).
+fn add_channel_bias(out: Tensor<4>, bias: Option<&Param<Tensor<1>>>) -> Tensor<4> {
+    match bias {
         Some(bias) => {
             let c = bias.dims()[0];
             out + bias.val().reshape([1, c, 1, 1])

@@ -51,3 +51,12 @@ fn flex_tensor(values: Vec<f32>, shape: &[usize]) -> burn::backend::flex::FlexTe
         shape.to_vec(),
     ))
 }
+
+/// The `[N, C, H, W]` shape of a 4-D Flex tensor (`what` names it in the panic otherwise).
+fn dims4(t: &burn::backend::flex::FlexTensor, what: &str) -> [usize; 4] {
+    use burn::backend::TensorMetadata;
+    t.shape()
+        .to_vec()
+        .try_into()
+        .unwrap_or_else(|d| panic!("{what} must be [N, C, H, W], got {d:?}"))
+}

@@ -23,7 +23,7 @@ use burn::tensor::ops::{InterpolateMode, InterpolateOptions};
 use burn::tensor::Tensor;
 use rayon::prelude::*;
 
-use super::{f32_data, flex_tensor};
+use super::{dims4, f32_data, flex_tensor};
 
 /// Bilinear resizing as a backend operation.
 #[backend_extension(Flex, Autodiff)]
@@ -67,16 +67,9 @@ fn taps(n_in: usize, n_out: usize, align_corners: bool) -> Vec<(usize, usize, f3
         .collect()
 }
 
-fn shape4(t: &FlexTensor) -> [usize; 4] {
-    t.shape()
-        .to_vec()
-        .try_into()
-        .unwrap_or_else(|d| panic!("resize expects [N, C, H, W], got {d:?}"))
-}
-
 impl ResizeBackend for Flex {
     fn resize_bilinear(x: FlexTensor, [ho, wo]: [usize; 2], align_corners: bool) -> FlexTensor {
-        let [n, c, h, w] = shape4(&x);
+        let [n, c, h, w] = dims4(&x, "resize input");
         let data = f32_data(&x);
         let mut out = vec![0.0f32; n * c * ho * wo];
         if out.is_empty() || h * w == 0 {
@@ -105,7 +98,7 @@ impl ResizeGrad for Flex {
         [n, c, h, w]: [usize; 4],
         align_corners: bool,
     ) -> FlexTensor {
-        let [gn, gc, ho, wo] = shape4(&grad);
+        let [gn, gc, ho, wo] = dims4(&grad, "resize gradient");
         assert_eq!((gn, gc), (n, c), "gradient batch and channels");
         let g = f32_data(&grad);
         let mut dx = vec![0.0f32; n * c * h * w];
