@@ -7,7 +7,8 @@ use bhu_link::bounds;
 use bhu_link::channel::{ChannelSimulator, Frame, LinkConfig};
 use bhu_link::codebook::{Codebook, CodebookConfig};
 use bhu_link::linalg::CMatrix;
-use bhu_link::mimo::{latency_s, mean_rates, mmse_sinr, per_re_sinr, sic_sum_rate, UplinkChannel};
+use bhu_link::mimo::{latency_s, mmse_sinr, sic_sum_rate, UplinkChannel};
+use bhu_link::policy::{first_symbols, link_policies, PrecoderOutcome};
 use bhu_link::search::{
     best_single, exhaustive_search, Objective, SearchProblem, DEFAULT_MAX_COMBINATIONS,
 };
@@ -354,11 +355,23 @@ fn channel(a: &ChannelArgs) -> Result<()> {
 }
 
 fn frame_meta(f: usize, fr: &Frame, cfg: &LinkConfig) -> Value {
+    let bs = cfg.bs_position_m;
+    // Per link: 2-D and 3-D BS–UAV distances and the UAV height h_UT (TR 38.901 notation).
+    let geometry: Vec<Value> = fr
+        .positions_m
+        .iter()
+        .map(|p| {
+            let d2 = ((p[0] - bs[0]).powi(2) + (p[1] - bs[1]).powi(2)).sqrt();
+            let d3 = (d2 * d2 + (p[2] - bs[2]).powi(2)).sqrt();
+            json!({"d2d_m": d2, "d3d_m": d3, "h_ut_m": p[2]})
+        })
+        .collect();
     json!({
         "frame": f,
         "drop": f / cfg.frames_per_drop,
         "positions_m": fr.positions_m,
         "links": serde_json::to_value(&fr.large_scale).unwrap_or(Value::Null),
+        "geometry": geometry,
     })
 }
 
@@ -442,19 +455,25 @@ fn sidecar(path: &Path) -> Option<Value> {
     serde_json::from_str(&text).ok()
 }
 
+/// σ² from the channel file's JSON sidecar.
+pub fn sidecar_noise_var(channel: &Path) -> Result<f64> {
+    sidecar(channel)
+        .as_ref()
+        .and_then(|m| m["noise_var"].as_f64())
+        .ok_or_else(|| {
+            anyhow!(
+                "no {} with a noise_var beside the channel",
+                sidecar_path(channel).display()
+            )
+        })
+}
+
 fn search(a: &SearchArgs) -> Result<()> {
     let (ch, _) = load_channel(&a.channel, a.frame)?;
     let meta = sidecar(&a.channel);
-    let noise_var = match (
-        a.noise_var,
-        meta.as_ref().and_then(|m| m["noise_var"].as_f64()),
-    ) {
-        (Some(x), _) => x,
-        (None, Some(x)) => x,
-        (None, None) => bail!(
-            "--noise-var is required (no {} with a noise_var beside the channel)",
-            sidecar_path(&a.channel).display()
-        ),
+    let noise_var = match a.noise_var {
+        Some(x) => x,
+        None => sidecar_noise_var(&a.channel).context("--noise-var is required")?,
     };
     let bandwidth_hz = a
         .bandwidth_hz
@@ -615,61 +634,16 @@ pub struct SimulationSummary {
     pub elapsed_s: f64,
 }
 
-/// The channel seen by the search: the first `symbols` symbols of every subcarrier.
-fn first_symbols(ch: &UplinkChannel, symbols: usize) -> Result<UplinkChannel> {
-    let s = symbols.min(ch.symbols);
-    let n = ch.rx * ch.tx;
-    let mut data = Vec::with_capacity(ch.uavs * ch.subcarriers * s * n);
-    for u in 0..ch.uavs {
-        for k in 0..ch.subcarriers {
-            for sym in 0..s {
-                data.extend_from_slice(ch.matrix(u, k * ch.symbols + sym));
-            }
+impl PolicyFrame {
+    fn new(policy: &'static str, o: PrecoderOutcome) -> Self {
+        Self {
+            policy,
+            codewords: o.codewords,
+            rates: o.rates,
+            sinr_db: o.sinr_db,
+            latencies_s: o.latencies_s,
         }
     }
-    Ok(UplinkChannel::new(
-        [ch.uavs, ch.subcarriers, s, ch.rx, ch.tx],
-        data,
-    )?)
-}
-
-fn evaluate(
-    ch: &UplinkChannel,
-    cb: &Codebook,
-    policy: &'static str,
-    codewords: Vec<usize>,
-    noise_var: f64,
-    bits: f64,
-    bandwidth_hz: f64,
-) -> Result<PolicyFrame> {
-    let uavs: Vec<usize> = (0..ch.uavs).collect();
-    let w: Vec<&[C64]> = codewords
-        .iter()
-        .map(|&k| cb.codewords[k].w.as_slice())
-        .collect();
-    let ones = vec![1.0; uavs.len()];
-    let rates = mean_rates(ch, &uavs, &w, &ones, noise_var)?;
-    let per_re = per_re_sinr(ch, &uavs, &w, &ones, noise_var)?;
-    let sinr_db = (0..uavs.len())
-        .map(|u| {
-            per_re
-                .iter()
-                .map(|s| 10.0 * s[u].max(1e-30).log10())
-                .sum::<f64>()
-                / per_re.len() as f64
-        })
-        .collect();
-    let latencies_s = rates
-        .iter()
-        .map(|&r| latency_s(bits, r, bandwidth_hz))
-        .collect();
-    Ok(PolicyFrame {
-        policy,
-        codewords,
-        rates,
-        sinr_db,
-        latencies_s,
-    })
 }
 
 /// Runs the simulation and writes its outputs; returns the per-frame results.
@@ -703,46 +677,19 @@ pub fn simulate(a: &SimulateArgs) -> Result<SimulationSummary> {
     for f in 0..a.frames {
         let fr = sim.frame(f)?;
         let csi = first_symbols(&fr.channel, a.search_symbols)?;
-        let problem = SearchProblem {
-            channel: &csi,
-            codebook: &cb,
-            uavs: (0..n).collect(),
-            powers: vec![1.0; n],
+        let policies: Vec<PolicyFrame> = link_policies(
+            &fr.channel,
+            &csi,
+            &cb,
+            &objective,
+            &vec![a.bits; n],
             noise_var,
-        };
-        let joint = exhaustive_search(&problem, &objective, DEFAULT_MAX_COMBINATIONS)?;
-        let singles: Vec<usize> = (0..n)
-            .map(|u| best_single(&csi, &cb, u, 1.0, noise_var).map(|r| r.codewords[0]))
-            .collect::<Result<_, _>>()?;
-        let policies = vec![
-            evaluate(
-                &fr.channel,
-                &cb,
-                "joint-search",
-                joint.codewords,
-                noise_var,
-                a.bits,
-                bandwidth_hz,
-            )?,
-            evaluate(
-                &fr.channel,
-                &cb,
-                "single-best",
-                singles,
-                noise_var,
-                a.bits,
-                bandwidth_hz,
-            )?,
-            evaluate(
-                &fr.channel,
-                &cb,
-                "fixed-0",
-                vec![0; n],
-                noise_var,
-                a.bits,
-                bandwidth_hz,
-            )?,
-        ];
+            bandwidth_hz,
+            DEFAULT_MAX_COMBINATIONS,
+        )?
+        .into_iter()
+        .map(|(name, o)| PolicyFrame::new(name, o))
+        .collect();
         let w: Vec<&[C64]> = policies[0]
             .codewords
             .iter()

@@ -5,6 +5,7 @@ mod importance;
 mod link;
 mod metrics;
 mod model;
+mod opt;
 mod output;
 mod plot;
 mod scene;
@@ -61,6 +62,10 @@ enum Command {
     /// for `bhu sparsify`, compare them with the gradient baseline.
     #[command(subcommand)]
     Importance(importance::ImportanceCommand),
+    /// The DDIM-based DRL optimizer: measured utility tables, training (Q-network + conditional
+    /// DDIM precoders), evaluation against the oracle and baselines, single decisions.
+    #[command(subcommand)]
+    Opt(opt::OptCommand),
 }
 
 fn main() -> ExitCode {
@@ -82,6 +87,7 @@ fn main() -> ExitCode {
         Command::Train(args) => train::run_train(&args),
         Command::Eval(args) => train::run_eval(&args),
         Command::Importance(cmd) => importance::run(cmd),
+        Command::Opt(cmd) => opt::run(cmd),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -2,7 +2,7 @@
 //! its boxes and BEV ground truth, and export BEV targets as .npy.
 
 use anyhow::{bail, Context, Result};
-use bhu_scene::dataset::{generate_dataset, DatasetConfig};
+use bhu_scene::dataset::{generate_dataset, generated_splits, DatasetConfig};
 use bhu_scene::geometry::Pose;
 use bhu_scene::nuscenes::{Dataset, SampleView};
 use bhu_scene::targets::{
@@ -17,7 +17,7 @@ use std::time::Instant;
 pub enum SceneCommand {
     /// Generate a synthetic dataset in nuScenes format (Air-Co-Pred layout: UAV_1…UAV_n cameras,
     /// 50 m up by default, a virtual LIDAR_TOP defining the BEV frame, 2 Hz key frames).
-    Generate(GenerateArgs),
+    Generate(GenerateCommand),
     /// Summarise a dataset: scenes, samples, cameras, boxes per class and visibility.
     Info(InfoArgs),
     /// Draw one sample: the UAV images with their boxes and the BEV ground truth (segmentation,
@@ -70,6 +70,19 @@ pub struct GenerateArgs {
     pub force: bool,
 }
 
+/// `bhu scene generate`: the dataset parameters plus the split options. The split options are kept
+/// out of [`GenerateArgs`] so that code building a `GenerateArgs` (the demo) needs no change.
+#[derive(Args, Debug)]
+pub struct GenerateCommand {
+    #[command(flatten)]
+    pub args: GenerateArgs,
+    /// Fraction F in [0, 1) of the scenes held out as the `opt` split (for tuning on scenes the
+    /// model never trained on): the last ⌈F·scenes⌉ scenes; train / val split the rest (the last
+    /// ⌈15 %⌉ are val). 0: no opt scene.
+    #[arg(long, default_value_t = 0.0)]
+    pub opt_fraction: f64,
+}
+
 #[derive(Args, Debug)]
 pub struct InfoArgs {
     /// Dataset root.
@@ -111,7 +124,7 @@ pub struct TargetsArgs {
 
 pub fn run(cmd: SceneCommand) -> Result<()> {
     match cmd {
-        SceneCommand::Generate(a) => generate(&a).map(|_| ()),
+        SceneCommand::Generate(c) => generate_with_opt(&c.args, c.opt_fraction).map(|_| ()),
         SceneCommand::Info(a) => info(&a),
         SceneCommand::Show(a) => show(&a),
         SceneCommand::Targets(a) => targets(&a),
@@ -141,8 +154,18 @@ fn grid_of(range: &str) -> Result<BevGrid> {
     BevGrid::named(range).with_context(|| format!("--range {range:?}: use long or short"))
 }
 
-/// Generates a dataset; returns the dataset summary.
+/// Generates a dataset with the default train / val split (no opt scene); returns the dataset
+/// summary.
 pub fn generate(a: &GenerateArgs) -> Result<bhu_scene::dataset::DatasetStats> {
+    generate_with_opt(a, 0.0)
+}
+
+/// Generates a dataset whose last ⌈`opt_fraction`·scenes⌉ scenes form the `opt` split
+/// (`--opt-fraction`, in [0, 1)); returns the dataset summary.
+pub fn generate_with_opt(
+    a: &GenerateArgs,
+    opt_fraction: f64,
+) -> Result<bhu_scene::dataset::DatasetStats> {
     let (width, height) = parse_resolution(&a.resolution)?;
     if !(1..=100_000).contains(&a.scenes) || !(1..=100_000).contains(&a.samples_per_scene) {
         bail!("--scenes and --samples-per-scene must be in 1…100000");
@@ -162,10 +185,17 @@ pub fn generate(a: &GenerateArgs) -> Result<bhu_scene::dataset::DatasetStats> {
     if !(a.altitude_m >= 35.0 && a.altitude_m <= 500.0) {
         bail!("--altitude-m must be in [35, 500] metres (above the tallest building, 30 m)");
     }
+    if !(0.0..1.0).contains(&opt_fraction) {
+        bail!("--opt-fraction must be in [0, 1) (got {})", opt_fraction);
+    }
+    // Before anything is written: the opt split must leave at least one train scene.
+    let splits = generated_splits(a.scenes, opt_fraction)
+        .map_err(|e| anyhow::anyhow!("--opt-fraction: {e}"))?;
     let mut config = DatasetConfig {
         scenes: a.scenes,
         seed: a.seed,
         jpeg_quality: a.jpeg_quality,
+        opt_fraction,
         ..Default::default()
     };
     config.scene.samples = a.samples_per_scene;
@@ -190,8 +220,11 @@ pub fn generate(a: &GenerateArgs) -> Result<bhu_scene::dataset::DatasetStats> {
         }))?;
     } else {
         println!(
-            "wrote {} scenes, {} samples, {} images ({width}×{height}), {} boxes to {} in {:.1} s ({:.1} images/s)",
+            "wrote {} scenes (train {}, val {}, opt {}), {} samples, {} images ({width}×{height}), {} boxes to {} in {:.1} s ({:.1} images/s)",
             stats.scenes,
+            splits.train.len(),
+            splits.val.len(),
+            splits.opt.len(),
             stats.samples,
             stats.images,
             stats.boxes,
@@ -254,10 +287,11 @@ fn info(a: &InfoArgs) -> Result<()> {
     }
     println!("dataset   {} ({})", s.root, s.version);
     println!(
-        "scenes    {} (train {}, val {}{})",
+        "scenes    {} (train {}, val {}, opt {}{})",
         s.scenes,
         s.train_scenes,
         s.val_scenes,
+        s.opt_scenes,
         if s.splits_from_file {
             ", from splits.json"
         } else {

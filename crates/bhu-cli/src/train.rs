@@ -10,6 +10,7 @@ use plotters::style::{RGBColor, BLUE, RED};
 use bhu_perception::config::PerceptionConfig;
 use bhu_perception::data::{parse_uavs, UplinkConfig};
 use bhu_perception::eval::{evaluate, EvalOptions, EvalReport, SequencePrediction};
+use bhu_perception::model::BhuModel;
 use bhu_perception::train::{train, EpochRow, StepReport, TrainObserver, TrainOptions};
 use bhu_perception::{checkpoint, Device};
 use bhu_scene::nuscenes::Dataset;
@@ -310,14 +311,22 @@ fn read_csv(path: &Path) -> Result<Vec<Vec<f64>>> {
 }
 
 /// `bhu eval`.
-pub fn run_eval(a: &EvalArgs) -> Result<()> {
-    let weights = if a.checkpoint.is_dir() {
-        a.checkpoint.join("model.safetensors")
+/// A trained model from a run directory or a .safetensors file (its directory's config.toml
+/// unless `config` is given), on `device`; returns the configuration, the model and the weights
+/// file.
+pub fn load_perception(
+    checkpoint: &Path,
+    config: Option<&Path>,
+    range: Option<&str>,
+    device: &Device,
+) -> Result<(PerceptionConfig, BhuModel, PathBuf)> {
+    let weights = if checkpoint.is_dir() {
+        checkpoint.join("model.safetensors")
     } else {
-        a.checkpoint.clone()
+        checkpoint.to_path_buf()
     };
-    let config_path = match &a.config {
-        Some(p) => p.clone(),
+    let config_path = match config {
+        Some(p) => p.to_path_buf(),
         None => weights
             .parent()
             .map(|d| d.join("config.toml"))
@@ -329,13 +338,23 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
             config_path.display()
         )
     })?;
-    if let Some(r) = &a.range {
-        cfg.range = r.clone();
+    if let Some(r) = range {
+        cfg.range = r.to_string();
         cfg.grid()?;
     }
-    let device = device_of(&a.device)?;
-    let mut model = cfg.init(&device)?;
+    let mut model = cfg.init(device)?;
     checkpoint::load_safetensors(&mut model, &weights)?;
+    Ok((cfg, model, weights))
+}
+
+pub fn run_eval(a: &EvalArgs) -> Result<()> {
+    let device = device_of(&a.device)?;
+    let (cfg, model, _) = load_perception(
+        &a.checkpoint,
+        a.config.as_deref(),
+        a.range.as_deref(),
+        &device,
+    )?;
     let mut uplink: UplinkConfig = cfg.train.uplink.clone();
     if let Some(k) = a.kappa {
         uplink.kappa = k;

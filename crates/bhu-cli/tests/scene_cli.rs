@@ -612,6 +612,8 @@ fn generate_writes_the_nuscenes_layout() {
     all.sort();
     let scenes: Vec<String> = scene_chains(r).into_iter().map(|(n, _)| n).collect();
     assert_eq!(all, scenes);
+    // Without --opt-fraction the opt split is written, empty.
+    assert!(names("opt").is_empty());
     for (_, chain) in scene_chains(r) {
         assert_eq!(chain.len(), SAMPLES);
     }
@@ -700,6 +702,106 @@ fn generate_rejects_bad_arguments_cleanly() {
     fails(&base, dir.path(), &["--scenes"]);
 }
 
+#[test]
+fn opt_fraction_holds_out_the_last_scenes() {
+    let dir = tmp();
+    let out = dir.path().join("with-opt");
+    let generate = |fraction: &str, out: &Path| -> Vec<String> {
+        [
+            "scene",
+            "generate",
+            "--scenes",
+            "3",
+            "--samples-per-scene",
+            &SAMPLES.to_string(),
+            "--resolution",
+            &format!("{WIDTH}x{HEIGHT}"),
+            "--seed",
+            &SEED.to_string(),
+            "--opt-fraction",
+            fraction,
+            "--out",
+            s(out),
+        ]
+        .iter()
+        .map(|a| a.to_string())
+        .collect()
+    };
+    // ⌈0.33 · 3⌉ = 1 opt scene (the last); of the other 2, ⌈15 %⌉ = 1 val, 1 train.
+    let args = generate("0.33", &out);
+    let stdout = ok(
+        &args.iter().map(String::as_str).collect::<Vec<_>>(),
+        dir.path(),
+    );
+    assert!(stdout.contains("opt 1"), "{stdout}");
+    let splits: Value =
+        serde_json::from_slice(&std::fs::read(out.join("splits.json")).unwrap()).unwrap();
+    let names = |k: &str| -> Vec<String> {
+        splits[k]
+            .as_array()
+            .unwrap_or_else(|| panic!("splits.json has no {k} list"))
+            .iter()
+            .map(|n| n.as_str().unwrap().to_string())
+            .collect()
+    };
+    assert_eq!(names("train"), ["scene-0001"]);
+    assert_eq!(names("val"), ["scene-0002"]);
+    assert_eq!(names("opt"), ["scene-0003"]);
+    let mut all: Vec<String> = ["train", "val", "opt"]
+        .iter()
+        .flat_map(|k| names(k))
+        .collect();
+    all.sort();
+    let scenes: Vec<String> = scene_chains(&out).into_iter().map(|(n, _)| n).collect();
+    assert_eq!(all, scenes, "the splits must partition the scenes");
+
+    let v = ok_json(&["scene", "info", s(&out), "--json"], dir.path());
+    assert_eq!(v["scenes"].as_u64(), Some(3));
+    assert_eq!(v["train_scenes"].as_u64(), Some(1));
+    assert_eq!(v["val_scenes"].as_u64(), Some(1));
+    assert_eq!(v["opt_scenes"].as_u64(), Some(1));
+    let info = ok(&["scene", "info", s(&out)], dir.path());
+    assert!(
+        info.contains("(train 1, val 1, opt 1, from splits.json)"),
+        "{info}"
+    );
+
+    // Out of [0, 1): a one-line error naming the option, and nothing written.
+    let never = dir.path().join("never");
+    for (fraction, words) in [
+        ("1.5", &["--opt-fraction", "[0, 1)", "1.5"][..]),
+        ("1", &["--opt-fraction", "[0, 1)"][..]),
+        ("-0.1", &["--opt-fraction", "[0, 1)"][..]),
+        ("NaN", &["--opt-fraction", "[0, 1)"][..]),
+    ] {
+        let mut args = generate(fraction, &never);
+        let at = args.iter().position(|a| a == "--opt-fraction").unwrap();
+        args[at] = format!("--opt-fraction={fraction}");
+        args.remove(at + 1);
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        let stderr = fails(&args, dir.path(), words);
+        assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
+        assert!(!never.exists(), "bhu {args:?} created {}", s(&never));
+    }
+    // Not a number: clap names the option.
+    let args = generate("abc", &never);
+    fails(
+        &args.iter().map(String::as_str).collect::<Vec<_>>(),
+        dir.path(),
+        &["--opt-fraction", "abc"],
+    );
+    assert!(!never.exists());
+    // ⌈0.34 · 3⌉ = 2 opt scenes, and the last remaining one is val: no train scene is refused.
+    let args = generate("0.34", &never);
+    let stderr = fails(
+        &args.iter().map(String::as_str).collect::<Vec<_>>(),
+        dir.path(),
+        &["--opt-fraction", "no train scene"],
+    );
+    assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
+    assert!(!never.exists());
+}
+
 // ---------------------------------------------------------------- info
 
 #[test]
@@ -726,6 +828,10 @@ fn info_json_counts_match_the_tables() {
     let anns = table(r, "sample_annotation");
     assert_eq!(v["boxes"].as_u64(), Some(anns.len() as u64));
     assert_eq!(v["boxes"], fixture().summary["boxes"]);
+    // The default split of 2 scenes: 1 train, 1 val, no opt.
+    assert_eq!(v["train_scenes"].as_u64(), Some(1));
+    assert_eq!(v["val_scenes"].as_u64(), Some(1));
+    assert_eq!(v["opt_scenes"].as_u64(), Some(0));
 
     // Boxes per category, counted through instance → category.
     let categories = table(r, "category");

@@ -140,7 +140,8 @@ pub struct LinkConfig {
     pub bs_position_m: Vec3,
     /// BS array. Default 2×2 dual-polarised (8 elements).
     pub bs_array: UpaConfig,
-    /// BS panel orientation; default boresight towards [0, 0, 50] (the UAVs' mean position).
+    /// BS panel orientation; default (absent) boresight towards the centroid of `uav_positions_m`
+    /// ([0, 0, 50] for the default layout).
     pub bs_orientation: Option<Orientation>,
     /// UAV array. Default 2×1 dual-polarised (4 ports).
     pub uav_array: UpaConfig,
@@ -276,9 +277,23 @@ impl LinkConfig {
         10f64.powf((dbm - 30.0) / 10.0)
     }
 
-    fn bs_orientation(&self) -> Orientation {
+    /// The BS panel's orientation: `bs_orientation` if set, else boresight towards the centroid of
+    /// the nominal UAV positions (so any layout gets the array gain of a panel facing its UAVs).
+    pub fn bs_orientation(&self) -> Orientation {
         self.bs_orientation
-            .unwrap_or_else(|| Orientation::facing(self.bs_position_m, [0.0, 0.0, 50.0]))
+            .unwrap_or_else(|| Orientation::facing(self.bs_position_m, self.uav_centroid_m()))
+    }
+
+    /// Mean of the nominal UAV positions, m.
+    pub fn uav_centroid_m(&self) -> Vec3 {
+        let n = self.uav_positions_m.len().max(1) as f64;
+        let mut c = [0.0; 3];
+        for p in &self.uav_positions_m {
+            for i in 0..3 {
+                c[i] += p[i] / n;
+            }
+        }
+        c
     }
 
     fn uav_orientation(&self, u: usize) -> Orientation {
@@ -533,6 +548,32 @@ impl ChannelSimulator {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn bs_faces_the_uav_centroid_by_default() {
+        let default = LinkConfig::default();
+        assert_eq!(default.uav_centroid_m(), [0.0, 0.0, 50.0]);
+        assert_eq!(
+            default.bs_orientation(),
+            Orientation::facing(default.bs_position_m, [0.0, 0.0, 50.0])
+        );
+        // Another layout: the boresight follows the UAVs, not [0, 0, 50].
+        let moved = LinkConfig {
+            uav_positions_m: vec![[300.0, 200.0, 60.0], [340.0, 240.0, 40.0]],
+            ..LinkConfig::default()
+        };
+        let o = moved.bs_orientation();
+        let want = Orientation::facing(moved.bs_position_m, [320.0, 220.0, 50.0]);
+        assert_eq!(o, want);
+        assert_ne!(o, default.bs_orientation());
+        // An explicit orientation wins.
+        let fixed = Orientation::new(0.1, 0.2, 0.0);
+        let explicit = LinkConfig {
+            bs_orientation: Some(fixed),
+            ..moved
+        };
+        assert_eq!(explicit.bs_orientation(), fixed);
+    }
 
     #[test]
     fn link_budget_numbers() {

@@ -11,6 +11,8 @@
 //! - [`codebook`]: TS 38.214 Type-I single-panel codebook (rank 1, mode 1);
 //! - [`mimo`]: effective channels, MMSE equaliser, SINR, rate, throughput, latency;
 //! - [`search`]: exact per-UAV and joint exhaustive precoder search;
+//! - [`policy`]: what a precoding decision gives on a frame (rates, SINR, latency) and the
+//!   frame-level policies of the link simulation;
 //! - [`bounds`]: MMSE-SIC capacity, interference-free and eigen-beamforming bounds.
 
 pub mod array;
@@ -22,6 +24,7 @@ pub mod linalg;
 pub mod mimo;
 pub mod parametric;
 pub mod path;
+pub mod policy;
 pub mod rng;
 pub mod search;
 pub mod tr38901;

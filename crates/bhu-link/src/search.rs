@@ -625,7 +625,27 @@ pub fn exhaustive_search(
     objective: &Objective,
     max_combinations: u64,
 ) -> Result<SearchResult, LinkError> {
-    validate(p, objective)?;
+    let mut results = exhaustive_search_many(p, std::slice::from_ref(objective), max_combinations)?;
+    Ok(results.remove(0))
+}
+
+/// One joint exhaustive search for several objectives at once: the rates of every combination are
+/// computed once and scored under each objective, so e.g. the min-max-latency optima of every
+/// data-size vector (every κ assignment of the selected UAVs) cost one walk over |P|^n. Result j is
+/// exactly what [`exhaustive_search`] returns for `objectives[j]` (same tie-break).
+pub fn exhaustive_search_many(
+    p: &SearchProblem,
+    objectives: &[Objective],
+    max_combinations: u64,
+) -> Result<Vec<SearchResult>, LinkError> {
+    if objectives.is_empty() {
+        return Err(LinkError::InvalidParameter(
+            "give at least one objective".into(),
+        ));
+    }
+    for objective in objectives {
+        validate(p, objective)?;
+    }
     let (n, nc) = (p.uavs.len(), p.codebook.len());
     let combinations = combination_count(nc, n)
         .filter(|&c| c <= max_combinations)
@@ -639,68 +659,94 @@ pub fn exhaustive_search(
     // Split the first `split` levels across threads.
     let split = if n >= 3 { 2 } else { 1 }.min(n);
     let tasks = nc.pow(split as u32);
+    let none = vec![Best::NONE; objectives.len()];
     let best = (0..tasks)
         .into_par_iter()
-        .map(|task| run_task_dispatch(&tables, objective, n, split, task))
-        .reduce(|| Best::NONE, Best::better);
-    // Decode and re-evaluate the optimum's rates exactly from the tables.
-    let mut codewords = vec![0; n];
-    let mut rest = best.index;
-    for slot in codewords.iter_mut().rev() {
-        *slot = (rest % nc as u64) as usize;
-        rest /= nc as u64;
-    }
-    let mut state = State::new(n, e);
-    for (j, &c) in codewords.iter().enumerate() {
-        state.push(&tables, j, c);
-    }
-    let mut rates = vec![0.0; n];
-    state.rates(tables.res_true, &mut rates);
-    Ok(SearchResult {
-        objective: objective.value(&rates),
-        codewords,
-        rates,
-        combinations,
-    })
+        .map(|task| run_task_dispatch(&tables, objectives, n, split, task))
+        .reduce(
+            || none.clone(),
+            |a, b| a.into_iter().zip(b).map(|(x, y)| x.better(y)).collect(),
+        );
+    best.iter()
+        .zip(objectives)
+        .map(|(best, objective)| {
+            // Decode and re-evaluate the optimum's rates exactly from the tables.
+            let mut codewords = vec![0; n];
+            let mut rest = best.index;
+            for slot in codewords.iter_mut().rev() {
+                *slot = (rest % nc as u64) as usize;
+                rest /= nc as u64;
+            }
+            let mut state = State::new(n, e);
+            for (j, &c) in codewords.iter().enumerate() {
+                state.push(&tables, j, c);
+            }
+            let mut rates = vec![0.0; n];
+            state.rates(tables.res_true, &mut rates);
+            Ok(SearchResult {
+                objective: objective.value(&rates),
+                codewords,
+                rates,
+                combinations,
+            })
+        })
+        .collect()
 }
 
 /// Runs one task with AVX2 + FMA code when the CPU has it (same algorithm, wider SIMD).
 fn run_task_dispatch(
     t: &Tables,
-    objective: &Objective,
+    objectives: &[Objective],
     n: usize,
     split: usize,
     task: usize,
-) -> Best {
+) -> Vec<Best> {
     #[cfg(target_arch = "x86_64")]
     {
         if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
             // SAFETY: the CPU supports the features the function was compiled for (checked above).
-            return unsafe { run_task_avx2(t, objective, n, split, task) };
+            return unsafe { run_task_avx2(t, objectives, n, split, task) };
         }
     }
-    run_task(t, objective, n, split, task)
+    run_task(t, objectives, n, split, task)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn run_task_avx2(
     t: &Tables,
-    objective: &Objective,
+    objectives: &[Objective],
     n: usize,
     split: usize,
     task: usize,
-) -> Best {
-    run_task(t, objective, n, split, task)
+) -> Vec<Best> {
+    run_task(t, objectives, n, split, task)
+}
+
+/// Scores one combination under every objective, keeping the first best of each.
+#[inline(always)]
+fn record(best: &mut [Best], objectives: &[Objective], rates: &[f64], index: u64) {
+    for (b, objective) in best.iter_mut().zip(objectives) {
+        let score = objective.score(rates);
+        if score > b.score {
+            *b = Best { score, index };
+        }
+    }
 }
 
 /// Fixes the first `split` codewords from `task` and searches all completions.
 #[inline(always)]
-fn run_task(t: &Tables, objective: &Objective, n: usize, split: usize, task: usize) -> Best {
+fn run_task(
+    t: &Tables,
+    objectives: &[Objective],
+    n: usize,
+    split: usize,
+    task: usize,
+) -> Vec<Best> {
     let nc = t.codewords;
     let mut state = State::new(n, t.res);
     let mut rates = vec![0.0; n];
-    let mut best = Best::NONE;
+    let mut best = vec![Best::NONE; objectives.len()];
     let mut rest = task;
     let mut prefix = vec![0; split];
     for slot in prefix.iter_mut().rev() {
@@ -713,10 +759,8 @@ fn run_task(t: &Tables, objective: &Objective, n: usize, split: usize, task: usi
     let mut index = task as u64 * (nc as u64).pow((n - split) as u32);
     if split == n {
         state.rates(t.res_true, &mut rates);
-        return Best {
-            score: objective.score(&rates),
-            index,
-        };
+        record(&mut best, objectives, &rates, index);
+        return best;
     }
     // Odometer over the remaining levels; after an increment only the changed levels are refactorised.
     // The leaf level runs in the fused kernel for n ≤ 8, otherwise through `push`.
@@ -740,10 +784,7 @@ fn run_task(t: &Tables, objective: &Objective, n: usize, split: usize, task: usi
         } else {
             state.rates(t.res_true, &mut rates);
         }
-        let score = objective.score(&rates);
-        if score > best.score {
-            best = Best { score, index };
-        }
+        record(&mut best, objectives, &rates, index);
         index += 1;
         let mut j = n - 1;
         loop {

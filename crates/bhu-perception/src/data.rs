@@ -299,9 +299,11 @@ impl<'a> ExampleBuilder<'a> {
                             .collect(),
                     )?,
                     (ImportanceSource::Uniform, None) => ImportanceMap::uniform(h, w),
-                    (ImportanceSource::Random, None) => {
-                        ImportanceMap::random(h, w, random_seed(&seq.scene, seq.start, i))
-                    }
+                    (ImportanceSource::Random, None) => ImportanceMap::random(
+                        h,
+                        w,
+                        random_importance_seed(&seq.scene, seq.start, i),
+                    ),
                     (_, None) => ImportanceMap::gradient(&image),
                 };
                 tx.params.uav_id = self.uavs[i % u] as u16;
@@ -343,8 +345,8 @@ impl<'a> ExampleBuilder<'a> {
     }
 }
 
-/// A seed for the random importance maps from the sample and image (FNV-1a).
-fn random_seed(scene: &str, start: usize, image: usize) -> u64 {
+/// A seed for the random importance maps from the sequence and image index (FNV-1a).
+pub fn random_importance_seed(scene: &str, start: usize, image: usize) -> u64 {
     let mut h = 0xcbf2_9ce4_8422_2325u64;
     for b in scene
         .bytes()

@@ -197,6 +197,30 @@ pub fn normalize_imagenet(x: Tensor<4>) -> Tensor<4> {
     (x - mean) * inv_std
 }
 
+/// The lift plans of an example's images (index t·U + k), from each camera's calibration, for
+/// feature maps at stride 4.
+pub fn lift_plans(e: &Example, cfg: &PerceptionConfig) -> Result<Vec<LiftPlan>, ConfigError> {
+    let inv = |m: String| ConfigError::Invalid(m);
+    let grid = cfg.grid()?;
+    let stride = 4;
+    let (fh, fw) = (e.height.div_ceil(stride), e.width.div_ceil(stride));
+    (0..INPUT_FRAMES * e.uav_count())
+        .map(|i| {
+            lift_plan(
+                &e.intrinsics[i],
+                &e.extrinsics[i],
+                fh,
+                fw,
+                stride,
+                &cfg.lift.bins,
+                &grid,
+                (cfg.lift.z_min_m, cfg.lift.z_max_m),
+            )
+            .map_err(|x| inv(x.to_string()))
+        })
+        .collect()
+}
+
 /// Stacks examples (same UAVs and image size) into a [`ModelBatch`], building the lift plans
 /// from each camera's calibration.
 pub fn make_batch(
@@ -246,21 +270,7 @@ pub fn make_batch(
             (None, false) => full.extend_from_slice(&e.images),
             _ => return Err(inv("a batch mixes sparse and full examples".into())),
         }
-        for i in 0..INPUT_FRAMES * u {
-            plans.push(
-                lift_plan(
-                    &e.intrinsics[i],
-                    &e.extrinsics[i],
-                    fh,
-                    fw,
-                    stride,
-                    &cfg.lift.bins,
-                    &grid,
-                    (cfg.lift.z_min_m, cfg.lift.z_max_m),
-                )
-                .map_err(|x| inv(x.to_string()))?,
-            );
-        }
+        plans.extend(lift_plans(e, cfg)?);
     }
     let slots: Vec<(usize, usize, &LiftPlan)> = plans
         .iter()

@@ -3,7 +3,7 @@
 
 use crate::generate::{SceneConfig, SceneGenerator};
 use crate::model::SceneRecord;
-use crate::nuscenes::{DatasetError, NuScenesWriter};
+use crate::nuscenes::{DatasetError, NuScenesWriter, Splits};
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 
@@ -20,6 +20,9 @@ pub struct DatasetConfig {
     pub jpeg_quality: u8,
     /// nuScenes version folder. Default `v1.0-trainval`.
     pub version: String,
+    /// Fraction of the scenes, in [0, 1), that form the `opt` split: the last ⌈F · scenes⌉
+    /// (see [`generated_splits`]). Default 0 (no opt scene, train / val as before).
+    pub opt_fraction: f64,
 }
 
 impl Default for DatasetConfig {
@@ -30,6 +33,7 @@ impl Default for DatasetConfig {
             seed: 0,
             jpeg_quality: 90,
             version: "v1.0-trainval".into(),
+            opt_fraction: 0.0,
         }
     }
 }
@@ -75,8 +79,39 @@ pub fn encode_jpeg(
     Ok(out)
 }
 
+/// Name of the generated scene of 0-based index `index`: `scene-0001`, `scene-0002`, ….
+pub fn scene_name(index: usize) -> String {
+    format!("scene-{:04}", index + 1)
+}
+
+/// The splits of a generated dataset of `scenes` scenes ([`scene_name`]s): the last
+/// ⌈`opt_fraction` · scenes⌉ ([`Splits::opt_count`]) are opt, and of the others the last ⌈15 %⌉
+/// are val and the rest train ([`Splits::with_opt`]). With `opt_fraction` 0 this is
+/// [`Splits::default_for`]. Fails if `opt_fraction` is not in [0, 1), or if it is positive and
+/// leaves no train scene.
+pub fn generated_splits(scenes: usize, opt_fraction: f64) -> Result<Splits, DatasetError> {
+    if !(0.0..1.0).contains(&opt_fraction) {
+        return Err(DatasetError::Invalid(format!(
+            "opt fraction {opt_fraction} must be in [0, 1)"
+        )));
+    }
+    let names: Vec<String> = (0..scenes).map(scene_name).collect();
+    let n_opt = Splits::opt_count(scenes, opt_fraction);
+    let splits = Splits::with_opt(&names, n_opt);
+    if n_opt > 0 && splits.train.is_empty() {
+        return Err(DatasetError::Invalid(format!(
+            "opt fraction {opt_fraction} leaves no train scene: of {scenes} scenes, {} are opt and {} val",
+            splits.opt.len(),
+            splits.val.len()
+        )));
+    }
+    Ok(splits)
+}
+
 /// Generates `config.scenes` scenes into `root`. `progress(samples_done)` is called after every
-/// sample. Scene names are `scene-0001`, …; the last ⌈15 %⌉ are the val split.
+/// sample. Scene names are `scene-0001`, …; the splits are [`generated_splits`] (by default the
+/// last ⌈15 %⌉ are val, the rest train, no opt scene). Bad parameters (including the opt
+/// fraction) fail before anything is written.
 pub fn generate_dataset(
     root: &Path,
     config: &DatasetConfig,
@@ -87,6 +122,7 @@ pub fn generate_dataset(
             "need at least one scene and one sample per scene".into(),
         ));
     }
+    let splits = generated_splits(config.scenes, config.opt_fraction)?;
     if config.scene.rig.uav_count == 0
         || config.scene.rig.width < 16
         || config.scene.rig.height < 16
@@ -104,7 +140,7 @@ pub fn generate_dataset(
         boxes: 0,
     };
     for scene_index in 0..config.scenes {
-        let name = format!("scene-{:04}", scene_index + 1);
+        let name = scene_name(scene_index);
         let mut generator =
             SceneGenerator::new(config.scene.clone(), config.seed, scene_index as u64);
         let rigs = generator.rig.cameras.clone();
@@ -168,6 +204,51 @@ pub fn generate_dataset(
         writer.add_scene(&record, &generator.world.map_png())?;
         stats.scenes += 1;
     }
+    writer.set_splits(splits.train, splits.val);
+    writer.set_opt_scenes(splits.opt);
     writer.finish()?;
     Ok(stats)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nuscenes::{Dataset, Split};
+
+    fn small(opt_fraction: f64) -> DatasetConfig {
+        let mut config = DatasetConfig {
+            scenes: 3,
+            opt_fraction,
+            ..Default::default()
+        };
+        config.scene.samples = 2;
+        config.scene.rig.uav_count = 1;
+        config.scene.rig.width = 32;
+        config.scene.rig.height = 18;
+        config
+    }
+
+    #[test]
+    fn opt_fraction_makes_the_last_scenes_opt() {
+        let dir = tempfile::tempdir().unwrap();
+        generate_dataset(dir.path(), &small(0.33), &|_| {}).unwrap();
+        let ds = Dataset::open(dir.path()).unwrap();
+        let s = ds.splits();
+        assert_eq!(s.train, ["scene-0001"]);
+        assert_eq!(s.val, ["scene-0002"]);
+        assert_eq!(s.opt, ["scene-0003"]);
+        let seqs = ds.sequences(Split::Opt, 2, 1).unwrap();
+        assert_eq!(seqs.len(), 1);
+        assert_eq!(seqs[0].scene, "scene-0003");
+    }
+
+    #[test]
+    fn bad_opt_fraction_writes_nothing() {
+        let dir = tempfile::tempdir().unwrap();
+        for f in [1.0, -0.5, 0.34] {
+            let root = dir.path().join("ds");
+            assert!(generate_dataset(&root, &small(f), &|_| {}).is_err(), "{f}");
+            assert!(!root.exists(), "{f}");
+        }
+    }
 }

@@ -242,7 +242,8 @@ fn splits_and_sequences() {
         ds.splits(),
         &Splits {
             train: vec!["scene-0001".into()],
-            val: vec!["scene-0002".into()]
+            val: vec!["scene-0002".into()],
+            opt: vec![],
         }
     );
     assert!(ds.splits_from_file());
@@ -326,6 +327,215 @@ fn set_splits_is_written_and_checked() {
     w.set_splits(vec!["scene-0001".into()], vec!["scene-0001".into()]);
     let e = w.finish().unwrap_err().to_string();
     assert!(e.contains("scene-0001") && e.contains("twice"), "{e}");
+}
+
+/// Writes `n` fixture scenes of 8 samples (one camera, no images) with the given opt names and,
+/// optionally, explicit train / val names.
+fn write_with_opt(
+    root: &Path,
+    n: usize,
+    opt: &[&str],
+    train_val: Option<(&[&str], &[&str])>,
+) -> Result<(), DatasetError> {
+    let o = FixtureOptions {
+        scenes: n,
+        samples: 8,
+        cameras: 1,
+        ..FixtureOptions::default()
+    };
+    let owned = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+    let mut w = NuScenesWriter::create(root, DEFAULT_VERSION).unwrap();
+    w.set_check_images(false);
+    for s in &fixture::tiny_scenes(&o) {
+        w.add_scene(s, &fixture::map_png()).unwrap();
+    }
+    if let Some((train, val)) = train_val {
+        w.set_splits(owned(train), owned(val));
+    }
+    w.set_opt_scenes(owned(opt));
+    w.finish().map(|_| ())
+}
+
+#[test]
+fn opt_split_round_trip_is_disjoint() {
+    let dir = tempfile::tempdir().unwrap();
+    // 5 scenes, the last is opt; of the other 4 the default rule puts ⌈15 % of 4⌉ = 1 in val.
+    write_with_opt(dir.path(), 5, &["scene-0005"], None).unwrap();
+    let raw: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("splits.json")).unwrap()).unwrap();
+    assert_eq!(raw["opt"], serde_json::json!(["scene-0005"]));
+    let ds = Dataset::open(dir.path()).unwrap();
+    assert!(ds.splits_from_file());
+    let sp = ds.splits();
+    assert_eq!(
+        sp,
+        &Splits {
+            train: vec![
+                "scene-0001".into(),
+                "scene-0002".into(),
+                "scene-0003".into()
+            ],
+            val: vec!["scene-0004".into()],
+            opt: vec!["scene-0005".into()],
+        }
+    );
+    // The three splits are disjoint and cover every scene.
+    let mut all: Vec<&String> = sp.train.iter().chain(&sp.val).chain(&sp.opt).collect();
+    all.sort();
+    let n = all.len();
+    all.dedup();
+    assert_eq!(all.len(), n, "a scene is in two splits: {sp:?}");
+    assert_eq!(n, ds.scenes().len());
+    for split in [Split::Train, Split::Val, Split::Opt] {
+        for other in [Split::Train, Split::Val, Split::Opt] {
+            if split != other {
+                for name in sp.names(split).unwrap() {
+                    assert!(!sp.contains(other, name), "{name} in {split} and {other}");
+                }
+            }
+        }
+    }
+
+    // Opt sequences come from opt scenes only; All still covers every scene.
+    let opt = ds.sequences(Split::Opt, 7, 1).unwrap();
+    assert_eq!(opt.len(), 2);
+    assert!(opt.iter().all(|q| q.scene == "scene-0005"), "{opt:?}");
+    for split in [Split::Train, Split::Val] {
+        let seqs = ds.sequences(split, 7, 1).unwrap();
+        assert!(seqs.iter().all(|q| q.scene != "scene-0005"), "{split}");
+    }
+    assert_eq!(ds.sequences(Split::Train, 7, 1).unwrap().len(), 3 * 2);
+    assert_eq!(ds.sequences(Split::All, 7, 1).unwrap().len(), 5 * 2);
+    let summary = ds.summary();
+    assert_eq!(
+        (summary.train_scenes, summary.val_scenes, summary.opt_scenes),
+        (3, 1, 1)
+    );
+
+    // Names: parsed and printed.
+    assert_eq!("opt".parse::<Split>().unwrap(), Split::Opt);
+    assert_eq!(Split::Opt.to_string(), "opt");
+    assert_eq!(serde_json::to_string(&Split::Opt).unwrap(), "\"opt\"");
+    let e = "test".parse::<Split>().unwrap_err().to_string();
+    assert!(e.contains("opt"), "{e}");
+
+    // Explicit train / val with opt.
+    let dir2 = tempfile::tempdir().unwrap();
+    write_with_opt(
+        dir2.path(),
+        3,
+        &["scene-0001"],
+        Some((&["scene-0002"], &["scene-0003"])),
+    )
+    .unwrap();
+    let ds2 = Dataset::open(dir2.path()).unwrap();
+    assert_eq!(ds2.splits().opt, ["scene-0001"]);
+    assert_eq!(ds2.splits().train, ["scene-0002"]);
+}
+
+#[test]
+fn opt_split_errors_name_the_scene() {
+    // The writer refuses an opt scene that is also train / val, or unknown.
+    let dir = tempfile::tempdir().unwrap();
+    let e = write_with_opt(
+        dir.path(),
+        3,
+        &["scene-0003"],
+        Some((&["scene-0001"], &["scene-0002", "scene-0003"])),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        e.contains("scene-0003") && e.contains("twice") && e.contains("val and opt"),
+        "{e}"
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let e = write_with_opt(dir.path(), 2, &["scene-0007"], None)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("opt") && e.contains("scene-0007"), "{e}");
+
+    // The reader too, naming splits.json.
+    let dir = tempfile::tempdir().unwrap();
+    write_with_opt(dir.path(), 2, &[], None).unwrap();
+    let path = dir.path().join("splits.json");
+    std::fs::write(
+        &path,
+        r#"{"train": ["scene-0001"], "val": ["scene-0002"], "opt": ["scene-0001"]}"#,
+    )
+    .unwrap();
+    let e = open_err(dir.path());
+    assert!(
+        e.contains("splits.json") && e.contains("scene-0001") && e.contains("train and opt"),
+        "{e}"
+    );
+    std::fs::write(
+        &path,
+        r#"{"train": ["scene-0001"], "val": ["scene-0002"], "opt": ["scene-0003"]}"#,
+    )
+    .unwrap();
+    let e = open_err(dir.path());
+    assert!(e.contains("opt lists unknown scene scene-0003"), "{e}");
+}
+
+#[test]
+fn old_splits_json_without_opt_still_loads() {
+    let dir = tempfile::tempdir().unwrap();
+    write_with_opt(dir.path(), 3, &[], None).unwrap();
+    // What the writer writes now: "opt" present and empty.
+    let raw: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("splits.json")).unwrap()).unwrap();
+    assert_eq!(raw["opt"], serde_json::json!([]));
+    // A splits.json from before the opt split.
+    std::fs::write(
+        dir.path().join("splits.json"),
+        "{\n  \"train\": [\n    \"scene-0001\",\n    \"scene-0002\"\n  ],\n  \"val\": [\n    \"scene-0003\"\n  ]\n}\n",
+    )
+    .unwrap();
+    let ds = Dataset::open(dir.path()).unwrap();
+    assert!(ds.splits_from_file());
+    assert_eq!(ds.splits().train, ["scene-0001", "scene-0002"]);
+    assert_eq!(ds.splits().val, ["scene-0003"]);
+    assert!(ds.splits().opt.is_empty());
+    assert!(ds.sequences(Split::Opt, 7, 1).unwrap().is_empty());
+    assert_eq!(ds.sequences(Split::All, 7, 1).unwrap().len(), 3 * 2);
+    assert_eq!(ds.summary().opt_scenes, 0);
+}
+
+#[test]
+fn opt_counts_and_generated_splits() {
+    use bhu_scene::dataset::generated_splits;
+    assert_eq!(Splits::opt_count(10, 0.0), 0);
+    assert_eq!(Splits::opt_count(3, 0.33), 1);
+    assert_eq!(Splits::opt_count(3, 0.34), 2);
+    assert_eq!(Splits::opt_count(30, 0.1), 3);
+    assert_eq!(Splits::opt_count(200, 0.15), 30);
+    assert_eq!(Splits::opt_count(5, 0.01), 1);
+    assert_eq!(Splits::opt_count(5, f64::NAN), 0);
+    // Fraction 0: exactly the old default rule.
+    let names: Vec<String> = (1..=200).map(|i| format!("scene-{i:04}")).collect();
+    assert_eq!(
+        generated_splits(200, 0.0).unwrap(),
+        Splits::default_for(&names)
+    );
+    assert_eq!(Splits::with_opt(&names, 0), Splits::default_for(&names));
+    // 200 scenes, 0.2 opt: 40 opt, then 160 → 136 train / 24 val.
+    let s = generated_splits(200, 0.2).unwrap();
+    assert_eq!((s.train.len(), s.val.len(), s.opt.len()), (136, 24, 40));
+    assert_eq!(s.opt[0], "scene-0161");
+    assert_eq!(s.val[0], "scene-0137");
+    s.check(&names).unwrap();
+    // One scene without opt: the old behaviour (all val), still allowed.
+    let one = generated_splits(1, 0.0).unwrap();
+    assert_eq!((one.train.len(), one.val.len()), (0, 1));
+    for (n, f) in [(3, 0.34), (2, 0.5), (1, 0.5)] {
+        let e = generated_splits(n, f).unwrap_err().to_string();
+        assert!(e.contains("no train scene"), "{n} scenes, {f}: {e}");
+    }
+    for f in [1.0, 1.5, -0.1, f64::NAN] {
+        let e = generated_splits(3, f).unwrap_err().to_string();
+        assert!(e.contains("[0, 1)"), "{f}: {e}");
+    }
 }
 
 #[test]

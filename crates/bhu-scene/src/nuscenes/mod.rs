@@ -12,7 +12,8 @@
 //!   samples/UAV_k/<scene>__UAV_k__<timestamp_us>.jpg           camera key frames
 //!   samples/LIDAR_TOP/<scene>__LIDAR_TOP__<timestamp_us>.pcd.bin   empty (see below)
 //!   maps/<scene>.png        one semantic-prior map mask per scene (one `log` per scene)
-//!   splits.json             {"train": [scene names], "val": [scene names]} (bhu extension)
+//!   splits.json             {"train": [...], "val": [...], "opt": [...]} scene names (bhu
+//!                           extension; "opt" may be absent: no opt scene)
 //! ```
 //!
 //! # Conventions

@@ -142,8 +142,29 @@ pub enum Split {
     Train,
     /// The validation scenes.
     Val,
+    /// The optimisation scenes: disjoint from train and val, held out for tuning on scenes the
+    /// perception model never trained on (empty in datasets without an `opt` list).
+    Opt,
     /// Every scene.
     All,
+}
+
+impl Split {
+    /// The split's name as parsed and printed: `train`, `val`, `opt` or `all`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Split::Train => "train",
+            Split::Val => "val",
+            Split::Opt => "opt",
+            Split::All => "all",
+        }
+    }
+}
+
+impl std::fmt::Display for Split {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
 }
 
 impl std::str::FromStr for Split {
@@ -152,48 +173,92 @@ impl std::str::FromStr for Split {
         match s {
             "train" => Ok(Split::Train),
             "val" => Ok(Split::Val),
+            "opt" => Ok(Split::Opt),
             "all" => Ok(Split::All),
             _ => Err(DatasetError::Invalid(format!(
-                "unknown split {s:?} (train, val or all)"
+                "unknown split {s:?} (train, val, opt or all)"
             ))),
         }
     }
 }
 
-/// Train / val scene names (`splits.json` at the dataset root).
+/// Train / val / opt scene names (`splits.json` at the dataset root). The `opt` key may be
+/// absent (datasets written before it existed): the opt split is then empty. Other keys are
+/// ignored.
 #[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Splits {
     /// Training scene names.
     pub train: Vec<String>,
     /// Validation scene names.
     pub val: Vec<String>,
+    /// Optimisation scene names (disjoint from train and val; empty by default).
+    #[serde(default)]
+    pub opt: Vec<String>,
 }
 
 impl Splits {
     /// The default rule: scene names sorted, the last ⌈15 %⌉ are val, the rest train
-    /// (Air-Co-Pred's 170 / 30 of 200 scenes).
+    /// (Air-Co-Pred's 170 / 30 of 200 scenes); no opt scene.
     pub fn default_for(names: &[String]) -> Splits {
         let mut names = names.to_vec();
         names.sort();
         let n_val = (names.len() * 15).div_ceil(100);
         let val = names.split_off(names.len() - n_val);
-        Splits { train: names, val }
+        Splits {
+            train: names,
+            val,
+            opt: Vec::new(),
+        }
     }
 
-    /// Checks that every name is one of `scenes` and that no name is listed twice.
+    /// Scene names sorted, the last `n_opt` (at most all of them) are opt, and the others are
+    /// split into train / val by [`default_for`](Self::default_for)'s rule. `n_opt` 0 gives
+    /// `default_for(names)`.
+    pub fn with_opt(names: &[String], n_opt: usize) -> Splits {
+        let mut names = names.to_vec();
+        names.sort();
+        let opt = names.split_off(names.len() - n_opt.min(names.len()));
+        Splits {
+            opt,
+            ..Splits::default_for(&names)
+        }
+    }
+
+    /// Number of opt scenes for a fraction of `scenes` scenes: ⌈fraction · scenes⌉ (computed
+    /// with a 1e-9 tolerance, so 0.1 of 30 scenes is 3, not 4), at most `scenes`; 0 when
+    /// `fraction` is not positive or not finite.
+    pub fn opt_count(scenes: usize, fraction: f64) -> usize {
+        if !(fraction.is_finite() && fraction > 0.0) {
+            return 0;
+        }
+        let n = (fraction * scenes as f64 - 1e-9).ceil().max(0.0);
+        (n as usize).min(scenes)
+    }
+
+    /// Checks that every name is one of `scenes` and that no name is listed twice (within a
+    /// split or across train, val and opt).
     pub fn check(&self, scenes: &[String]) -> Result<(), DatasetError> {
         let known: HashSet<&str> = scenes.iter().map(String::as_str).collect();
-        let mut seen = HashSet::new();
-        for (split, names) in [("train", &self.train), ("val", &self.val)] {
+        let mut seen: HashMap<&str, &str> = HashMap::new();
+        for (split, names) in [
+            ("train", &self.train),
+            ("val", &self.val),
+            ("opt", &self.opt),
+        ] {
             for n in names {
                 if !known.contains(n.as_str()) {
                     return Err(DatasetError::Invalid(format!(
                         "splits: {split} lists unknown scene {n}"
                     )));
                 }
-                if !seen.insert(n.as_str()) {
+                if let Some(first) = seen.insert(n.as_str(), split) {
+                    let place = if first == split {
+                        format!("in {split}")
+                    } else {
+                        format!("in {first} and {split}")
+                    };
                     return Err(DatasetError::Invalid(format!(
-                        "splits: scene {n} is listed twice"
+                        "splits: scene {n} is listed twice ({place})"
                     )));
                 }
             }
@@ -201,12 +266,21 @@ impl Splits {
         Ok(())
     }
 
+    /// The scene names of a split (`None` for [`Split::All`], which is every scene).
+    pub fn names(&self, split: Split) -> Option<&[String]> {
+        match split {
+            Split::Train => Some(&self.train),
+            Split::Val => Some(&self.val),
+            Split::Opt => Some(&self.opt),
+            Split::All => None,
+        }
+    }
+
     /// Whether a scene belongs to a split.
     pub fn contains(&self, split: Split, scene: &str) -> bool {
-        match split {
-            Split::Train => self.train.iter().any(|n| n == scene),
-            Split::Val => self.val.iter().any(|n| n == scene),
-            Split::All => true,
+        match self.names(split) {
+            Some(names) => names.iter().any(|n| n == scene),
+            None => true,
         }
     }
 }
@@ -251,6 +325,9 @@ pub struct DatasetSummary {
     pub train_scenes: usize,
     /// Validation scenes.
     pub val_scenes: usize,
+    /// Optimisation scenes (0 when `splits.json` has no `opt` list).
+    #[serde(default)]
+    pub opt_scenes: usize,
     /// Whether the splits come from `splits.json` (else: the default rule).
     pub splits_from_file: bool,
 }
@@ -368,7 +445,8 @@ impl Dataset {
         self.root.join(filename)
     }
 
-    /// The train / val splits: `splits.json` if present, else [`Splits::default_for`].
+    /// The train / val / opt splits: `splits.json` if present (an absent `opt` key is an empty
+    /// opt split), else [`Splits::default_for`] (no opt scene).
     pub fn splits(&self) -> &Splits {
         &self.splits
     }
@@ -382,6 +460,7 @@ impl Dataset {
     /// order, starts every `stride` samples (stride 1 = every start offset, as PowerBEV's
     /// `get_indices`): a scene of n samples gives ⌊(n − length) / stride⌋ + 1 sequences when
     /// n ≥ length, none otherwise. Air-Co-Pred: 40 samples, length 7 → 34 per scene.
+    /// [`Split::All`] covers every scene (train, val, opt and unlisted ones).
     pub fn sequences(
         &self,
         split: Split,
@@ -439,6 +518,7 @@ impl Dataset {
             boxes_per_visibility: per_vis,
             train_scenes: self.splits.train.len(),
             val_scenes: self.splits.val.len(),
+            opt_scenes: self.splits.opt.len(),
             splits_from_file: self.splits_from_file,
         }
     }

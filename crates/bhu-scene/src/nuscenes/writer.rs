@@ -61,7 +61,8 @@ pub struct NuScenesWriter {
     tables: Tables,
     scene_names: Vec<String>,
     channels: BTreeSet<String>,
-    splits: Option<Splits>,
+    splits: Option<(Vec<String>, Vec<String>)>,
+    opt_scenes: Vec<String>,
     check_images: bool,
 }
 
@@ -90,6 +91,7 @@ impl NuScenesWriter {
             scene_names: Vec::new(),
             channels: BTreeSet::new(),
             splits: None,
+            opt_scenes: Vec::new(),
             check_images: true,
         })
     }
@@ -133,11 +135,20 @@ impl NuScenesWriter {
         self.check_images = check;
     }
 
-    /// Sets the train / val scene names written to `splits.json` (default: the last ⌈15 %⌉ of
-    /// the scenes in name order are val, see [`Splits::default_for`]). Checked at
-    /// [`finish`](Self::finish): every name must be a scene, and no scene in both.
+    /// Sets the train / val scene names written to `splits.json` (default:
+    /// [`Splits::default_for`] over the scenes that are not opt scenes, i.e. the last ⌈15 %⌉ in
+    /// name order are val, the others train). Checked at [`finish`](Self::finish): every name
+    /// must be a scene, and no scene may be in two splits.
     pub fn set_splits(&mut self, train: Vec<String>, val: Vec<String>) {
-        self.splits = Some(Splits { train, val });
+        self.splits = Some((train, val));
+    }
+
+    /// Sets the opt scene names written to `splits.json` (default: none; `"opt"` is written
+    /// either way). Unless [`set_splits`](Self::set_splits) names train and val, they are the
+    /// default rule over the scenes that are not opt. Checked at [`finish`](Self::finish) as for
+    /// train / val.
+    pub fn set_opt_scenes(&mut self, opt: Vec<String>) {
+        self.opt_scenes = opt;
     }
 
     /// Adds one scene: its tables, its map mask `maps/<scene>.png` (the PNG bytes `map_png`) and
@@ -363,11 +374,12 @@ impl NuScenesWriter {
         Ok(())
     }
 
-    /// Writes the 13 tables to `root/<version>/<table>.json` and `root/splits.json`, each
-    /// atomically (temporary file + rename), and returns the table folder. Fails if no scene was
-    /// added (the devkit needs a non-empty `map` table), if the splits name unknown scenes or
-    /// overlap, or (unless disabled with [`set_check_images`](Self::set_check_images)) if a
-    /// camera image is missing ([`DatasetError::MissingFile`] naming it).
+    /// Writes the 13 tables to `root/<version>/<table>.json` and `root/splits.json` (keys
+    /// `train`, `val`, `opt`), each atomically (temporary file + rename), and returns the table
+    /// folder. Fails if no scene was added (the devkit needs a non-empty `map` table), if the
+    /// splits name unknown scenes or overlap, or (unless disabled with
+    /// [`set_check_images`](Self::set_check_images)) if a camera image is missing
+    /// ([`DatasetError::MissingFile`] naming it).
     pub fn finish(mut self) -> Result<PathBuf, DatasetError> {
         if self.scene_names.is_empty() {
             return Err(DatasetError::Invalid(
@@ -386,13 +398,23 @@ impl NuScenesWriter {
                 }
             }
         }
+        let opt = std::mem::take(&mut self.opt_scenes);
         let splits = match self.splits.take() {
-            Some(s) => {
-                s.check(&self.scene_names)?;
-                s
+            Some((train, val)) => Splits { train, val, opt },
+            None => {
+                let rest: Vec<String> = self
+                    .scene_names
+                    .iter()
+                    .filter(|n| !opt.contains(n))
+                    .cloned()
+                    .collect();
+                Splits {
+                    opt,
+                    ..Splits::default_for(&rest)
+                }
             }
-            None => Splits::default_for(&self.scene_names),
         };
+        splits.check(&self.scene_names)?;
 
         let mut channels: Vec<String> = self.channels.iter().cloned().collect();
         channels.sort_by(|a, b| natural_cmp(a, b));

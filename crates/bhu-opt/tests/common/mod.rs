@@ -1,0 +1,3 @@
+//! Shared test helpers.
+
+pub use bhu_opt::utility::testing::synthetic_table;
