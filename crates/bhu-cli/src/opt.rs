@@ -210,18 +210,21 @@ fn opt_config(
     Ok(cfg)
 }
 
-/// The environment of a table under a configuration: every row, and the train / held-out rows.
+/// The environment of a table under a configuration: every row (× channel draws), and the train
+/// / held-out frames. Exact labels are cached in the table's folder.
 pub fn build_env(
     table: UtilityTable,
     cfg: &OptConfig,
+    cache: &Path,
 ) -> Result<(Environment, Vec<usize>, Vec<usize>)> {
     let (train, test) = cfg.split_rows(&table)?;
     let rows: Vec<usize> = (0..table.sequences()).collect();
-    let bar = progress(rows.len() as u64, "frames");
-    let env = Environment::new(table, cfg.env.clone(), &rows, &mut |d, _| {
+    let bar = progress((rows.len() * cfg.env.channel_draws) as u64, "frames");
+    let env = Environment::with_cache(table, cfg.env.clone(), &rows, Some(cache), &mut |d, _| {
         bar.set_position(d as u64)
     })?;
     bar.finish_and_clear();
+    let (train, test) = (env.frames_of_rows(&train), env.frames_of_rows(&test));
     Ok((env, train, test))
 }
 
@@ -242,7 +245,7 @@ impl TrainObserver for TrainProgress {
 fn train(a: &OptTrainArgs) -> Result<()> {
     let cfg = opt_config(a.config.as_deref(), a.lambda, a.labels.as_deref(), a.steps)?;
     let table = UtilityTable::load(&a.utility)?;
-    let (env, train_rows, test_rows) = build_env(table, &cfg)?;
+    let (env, train_rows, test_rows) = build_env(table, &cfg, &a.utility)?;
     let utility_dir = std::fs::canonicalize(&a.utility)
         .with_context(|| format!("resolving {}", a.utility.display()))?;
     let t0 = std::time::Instant::now();
@@ -263,8 +266,8 @@ fn train(a: &OptTrainArgs) -> Result<()> {
         &a.out.join("run.json"),
         &json!({
             "utility": utility_dir,
-            "train_rows": train_rows,
-            "heldout_rows": test_rows,
+            "train_frames": train_rows,
+            "heldout_frames": test_rows,
         }),
     )?;
     println!(
@@ -317,8 +320,9 @@ fn run_utility(run: &Path, utility: Option<&Path>) -> Result<PathBuf> {
 
 fn eval(a: &OptEvalArgs) -> Result<()> {
     let (agent, cfg, _) = Agent::load(&a.checkpoint, &Device::flex())?;
-    let table = UtilityTable::load(&run_utility(&a.checkpoint, a.utility.as_deref())?)?;
-    let (env, train_rows, test_rows) = build_env(table, &cfg)?;
+    let udir = run_utility(&a.checkpoint, a.utility.as_deref())?;
+    let table = UtilityTable::load(&udir)?;
+    let (env, train_rows, test_rows) = build_env(table, &cfg, &udir)?;
     let report = evaluate(
         &env,
         &agent,
@@ -435,6 +439,7 @@ fn decide(a: &DecideArgs) -> Result<()> {
     }
     let frame = FrameTable {
         sequence: a.sequence,
+        draw: 0,
         channel_frame: a.frame,
         channel: csi,
         channel_features: cf,
@@ -537,7 +542,7 @@ fn figures(a: &FiguresArgs) -> Result<()> {
     }
     let table = UtilityTable::load(&a.utility)?;
     let utility_dir = std::fs::canonicalize(&a.utility)?;
-    let (mut env, train_rows, test_rows) = build_env(table, &base)?;
+    let (mut env, train_rows, test_rows) = build_env(table, &base, &a.utility)?;
     ensure_dir(&a.out.join("runs"))?;
     // (name, λ, labels)
     let mut runs: Vec<(String, f64, agent::PrecoderLabels)> = lambdas
@@ -580,7 +585,7 @@ fn figures(a: &FiguresArgs) -> Result<()> {
                 obs.bar.finish_and_clear();
                 write_json(
                     &dir.join("run.json"),
-                    &json!({"utility": utility_dir, "train_rows": train_rows, "heldout_rows": test_rows}),
+                    &json!({"utility": utility_dir, "train_frames": train_rows, "heldout_frames": test_rows}),
                 )?;
                 // Decisions use a plain device.
                 Agent::load(&dir, &Device::flex()).map(|x| x.0).unwrap_or(t)

@@ -44,6 +44,10 @@ pub struct EnvConfig {
     pub channel_seed: u64,
     /// OFDM symbols of the CSI the search and the rates use. Default 1 (the slot's first).
     pub csi_symbols: usize,
+    /// Channel realisations per utility row: draw d sees the channel simulator seeded with
+    /// `channel_seed + d`, so one sequence's images meet several channel states (frames =
+    /// rows × draws). Default 1.
+    pub channel_draws: usize,
     /// The reward.
     pub reward: RewardConfig,
 }
@@ -54,6 +58,7 @@ impl Default for EnvConfig {
             link: Self::default_link(),
             channel_seed: 0,
             csi_symbols: 1,
+            channel_draws: 1,
             reward: RewardConfig::default(),
         }
     }
@@ -77,6 +82,12 @@ impl EnvConfig {
     pub fn validate(&self) -> Result<(), OptError> {
         self.link.validate()?;
         self.reward.validate()?;
+        if self.channel_draws == 0 || self.channel_draws > 100_000 {
+            return Err(OptError::Invalid(format!(
+                "env.channel_draws must be in 1..=100000, got {}",
+                self.channel_draws
+            )));
+        }
         if self.csi_symbols == 0 || self.csi_symbols > self.link.symbols {
             return Err(OptError::Invalid(format!(
                 "env.csi_symbols must be in 1..={} (link.symbols), got {}",
@@ -101,6 +112,8 @@ pub struct Label {
 pub struct FrameTable {
     /// Row of the utility table.
     pub sequence: usize,
+    /// Channel realisation (see [`EnvConfig::channel_draws`]).
+    pub draw: usize,
     /// Global frame index of the channel simulator.
     pub channel_frame: usize,
     /// The CSI, `[uav, subcarrier, csi_symbols, rx, tx]`.
@@ -180,13 +193,34 @@ pub fn channel_frames(table: &UtilityTable, frames_per_drop: usize) -> Vec<usize
         .collect()
 }
 
+/// What the label cache keeps of a frame (the channels are regenerated: they are a pure function
+/// of the configuration).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+struct CachedFrame {
+    labels: Vec<Label>,
+}
+
 impl Environment {
-    /// Builds the frames of the given utility rows: channels, state features and the exact
-    /// labels of every action. `progress(done, total)` after each frame.
+    /// Builds the frames of the given utility rows (× `channel_draws`): channels, state features
+    /// and the exact labels of every action. `progress(done, total)` after each frame.
     pub fn new(
         utility: UtilityTable,
         config: EnvConfig,
         rows: &[usize],
+        progress: &mut dyn FnMut(usize, usize),
+    ) -> Result<Self, OptError> {
+        Self::with_cache(utility, config, rows, None, progress)
+    }
+
+    /// [`new`](Self::new) with the exact labels cached in `cache_dir` (a file named by a hash of
+    /// the table's index, the configuration and the rows): a second build of the same frames
+    /// skips the searches. A cache that cannot be read is recomputed; one that cannot be written
+    /// is skipped.
+    pub fn with_cache(
+        utility: UtilityTable,
+        config: EnvConfig,
+        rows: &[usize],
+        cache_dir: Option<&std::path::Path>,
         progress: &mut dyn FnMut(usize, usize),
     ) -> Result<Self, OptError> {
         config.validate()?;
@@ -205,27 +239,76 @@ impl Environment {
                 utility.sequences()
             )));
         }
-        let sim = ChannelSimulator::new(config.link.clone(), config.channel_seed)?;
+        let cache_file = cache_dir.map(|d| {
+            use sha2::Digest;
+            // Labels depend on the table, the channels and the data sizes, not on α or λ.
+            let key = serde_json::to_string(&(
+                &utility.index,
+                &config.link,
+                config.channel_seed,
+                config.csi_symbols,
+                config.channel_draws,
+                config.reward.data_size,
+                rows,
+                "frames-v1",
+            ))
+            .unwrap_or_default();
+            let hash = sha2::Sha256::digest(key.as_bytes());
+            let hex: String = hash.iter().take(8).map(|b| format!("{b:02x}")).collect();
+            d.join(format!("frames-{hex}.json"))
+        });
+        let draws = config.channel_draws;
+        let cached: Option<Vec<CachedFrame>> = cache_file
+            .as_ref()
+            .and_then(|p| std::fs::read(p).ok())
+            .and_then(|b| serde_json::from_slice(&b).ok())
+            .filter(|v: &Vec<CachedFrame>| v.len() == rows.len() * draws);
+        let sims: Vec<ChannelSimulator> = (0..draws)
+            .map(|d| {
+                ChannelSimulator::new(
+                    config.link.clone(),
+                    config.channel_seed.wrapping_add(d as u64),
+                )
+            })
+            .collect::<Result<_, _>>()?;
         let codebook = Codebook::for_ports(config.link.uav_array.ports())?;
-        let noise_var = sim.noise_var();
+        let noise_var = sims[0].noise_var();
         let bandwidth_hz = config.link.bandwidth_hz();
         let global = channel_frames(&utility, config.link.frames_per_drop);
-        let mut frames = Vec::with_capacity(rows.len());
+        let total = rows.len() * draws;
+        let mut frames = Vec::with_capacity(total);
         for (i, &row) in rows.iter().enumerate() {
-            let fr = sim.frame(global[row])?;
-            let csi = first_symbols(&fr.channel, config.csi_symbols)?;
-            frames.push(build_frame(
-                &space,
-                &codebook,
-                &utility,
-                &config,
-                row,
-                global[row],
-                csi,
-                noise_var,
-                bandwidth_hz,
-            )?);
-            progress(i + 1, rows.len());
+            for (d, sim) in sims.iter().enumerate() {
+                let fr = sim.frame(global[row])?;
+                let csi = first_symbols(&fr.channel, config.csi_symbols)?;
+                let labels = cached.as_ref().map(|c| c[i * draws + d].labels.clone());
+                let mut frame = build_frame(
+                    &space,
+                    &codebook,
+                    &utility,
+                    &config,
+                    row,
+                    global[row],
+                    csi,
+                    noise_var,
+                    bandwidth_hz,
+                    labels,
+                )?;
+                frame.draw = d;
+                frames.push(frame);
+                progress(frames.len(), total);
+            }
+        }
+        if let (Some(p), None) = (&cache_file, &cached) {
+            let keep: Vec<CachedFrame> = frames
+                .iter()
+                .map(|f| CachedFrame {
+                    labels: f.labels.clone(),
+                })
+                .collect();
+            if let Ok(bytes) = serde_json::to_vec(&keep) {
+                let _ = bhu_npy::write_atomic(p, &bytes);
+            }
         }
         Ok(Self {
             space,
@@ -236,6 +319,13 @@ impl Environment {
             noise_var,
             bandwidth_hz,
         })
+    }
+
+    /// The frames of the given utility rows, in frame order.
+    pub fn frames_of_rows(&self, rows: &[usize]) -> Vec<usize> {
+        (0..self.frames.len())
+            .filter(|&f| rows.contains(&self.frames[f].sequence))
+            .collect()
     }
 
     /// Size of the state vector.
@@ -314,6 +404,7 @@ fn build_frame(
     csi: UplinkChannel,
     noise_var: f64,
     bandwidth_hz: f64,
+    cached_labels: Option<Vec<Label>>,
 ) -> Result<FrameTable, OptError> {
     let u = space.uavs;
     let k = space.kappas.len();
@@ -342,9 +433,13 @@ fn build_frame(
                 .map(|b| (b / 1e6) as f32),
         );
     }
-    let labels = exact_labels(space, codebook, &csi, &bits, noise_var, bandwidth_hz)?;
+    let labels = match cached_labels {
+        Some(l) if l.len() == space.len() => l,
+        _ => exact_labels(space, codebook, &csi, &bits, noise_var, bandwidth_hz)?,
+    };
     Ok(FrameTable {
         sequence: row,
+        draw: 0,
         channel_frame,
         channel: csi,
         channel_features,

@@ -141,3 +141,57 @@ fn every_codeword_projects_to_itself() {
         assert_eq!(project(&cb, &w, &[1]), vec![c]);
     }
 }
+
+#[test]
+fn channel_draws_and_the_label_cache() {
+    let table = common::synthetic_table(2, vec![0.05, 0.25], 2, 2, 3);
+    let mut cfg = EnvConfig::default();
+    cfg.link.uav_positions_m.truncate(2);
+    cfg.link.subcarriers = 12;
+    cfg.link.symbols = 1;
+    cfg.channel_draws = 3;
+    let dir = tempfile::tempdir().unwrap();
+    let build = |c: &EnvConfig| {
+        Environment::with_cache(
+            table.clone(),
+            c.clone(),
+            &[0, 3],
+            Some(dir.path()),
+            &mut |_, _| {},
+        )
+        .unwrap()
+    };
+    let a = build(&cfg);
+    assert_eq!(a.frames.len(), 6);
+    assert_eq!(a.frames_of_rows(&[3]), vec![3, 4, 5]);
+    assert_eq!(
+        a.frames
+            .iter()
+            .map(|f| (f.sequence, f.draw))
+            .collect::<Vec<_>>(),
+        vec![(0, 0), (0, 1), (0, 2), (3, 0), (3, 1), (3, 2)]
+    );
+    // Different draws are different channels.
+    assert_ne!(a.frames[0].channel.data, a.frames[1].channel.data);
+    let files: Vec<_> = std::fs::read_dir(dir.path()).unwrap().collect();
+    assert_eq!(files.len(), 1, "one cache file");
+    // From the cache (λ does not enter the key): the same labels and channels.
+    let mut other_lambda = cfg.clone();
+    other_lambda.reward.lambda = 0.9;
+    let b = build(&other_lambda);
+    assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
+    for (x, y) in a.frames.iter().zip(&b.frames) {
+        assert_eq!(x.labels, y.labels);
+        assert_eq!(x.channel.data, y.channel.data);
+    }
+    // The cached labels are the search's: same as a build without the cache.
+    let c = Environment::new(table.clone(), cfg.clone(), &[0, 3], &mut |_, _| {}).unwrap();
+    for (x, y) in a.frames.iter().zip(&c.frames) {
+        assert_eq!(x.labels, y.labels);
+    }
+    // A different link is another key.
+    let mut moved = cfg.clone();
+    moved.channel_seed = 5;
+    build(&moved);
+    assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 2);
+}
