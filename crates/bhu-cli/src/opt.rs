@@ -27,6 +27,8 @@ pub enum OptCommand {
     Utility(UtilityArgs),
     /// Merge the shards of one utility table (`--shard i/n` runs) into one.
     Merge(MergeArgs),
+    /// Summarise a utility table: rows, actions, mean IoU / PQ per UAV count and κ.
+    Info(InfoArgs),
     /// Train the agent (Q-network + conditional DDIM precoders, Algorithm 1) on a utility table.
     Train(OptTrainArgs),
     /// Evaluate a trained agent and every baseline on the held-out scenes.
@@ -43,6 +45,22 @@ pub fn run(cmd: OptCommand) -> Result<()> {
     match cmd {
         OptCommand::Utility(a) => utility(&a),
         OptCommand::Merge(a) => merge(&a),
+        OptCommand::Info(a) => {
+            let t = UtilityTable::load(&a.utility)?;
+            println!(
+                "{}: {} sequences × {} actions ({} UAVs, κ {:?}), split {}, shard {}/{}, checkpoint {}",
+                a.utility.display(),
+                t.sequences(),
+                t.index.space.len(),
+                t.index.space.uavs,
+                t.index.space.kappas,
+                t.index.split,
+                t.index.shard[0],
+                t.index.shard[1],
+                &t.index.checkpoint_sha256[..12.min(t.index.checkpoint_sha256.len())]
+            );
+            print_utility_summary(&t)
+        }
         OptCommand::Train(a) => train(&a),
         OptCommand::Eval(a) => eval(&a),
         OptCommand::Decide(a) => decide(&a),
@@ -129,7 +147,67 @@ fn utility(a: &UtilityArgs) -> Result<()> {
         secs,
         secs / table.sequences() as f64
     );
+    print_utility_summary(&table)
+}
+
+/// Mean IoU / PQ over the sequences for every UAV count at every κ (uniform-κ actions), and the
+/// best action on average.
+fn print_utility_summary(table: &UtilityTable) -> Result<()> {
+    let space = ActionSpace::new(table.index.space.uavs, table.index.space.kappas.clone())?;
+    let s = table.sequences() as f64;
+    let mean = |a: usize| -> (f64, f64) {
+        let (mut i, mut p) = (0.0, 0.0);
+        for r in 0..table.sequences() {
+            let (x, y) = table.utility(r, a);
+            i += x;
+            p += y;
+        }
+        (i / s, p / s)
+    };
+    println!("mean over sequences, uniform κ (IoU / PQ, averaged over the subsets of each size):");
+    for (l, k) in space.kappas.iter().enumerate() {
+        let mut line = format!("  κ = {k:<5}");
+        for n in 1..=space.uavs {
+            let acts: Vec<usize> = (0..space.len())
+                .filter(|&a| {
+                    let x = space.action(a).expect("in range");
+                    x.uavs.len() == n && x.levels.iter().all(|&v| v == l)
+                })
+                .collect();
+            let m: Vec<(f64, f64)> = acts.iter().map(|&a| mean(a)).collect();
+            let c = m.len().max(1) as f64;
+            let (i, p) = m
+                .iter()
+                .fold((0.0, 0.0), |acc, v| (acc.0 + v.0, acc.1 + v.1));
+            line += &format!(
+                "  {n} UAV{}: {:.3} / {:.3}",
+                if n > 1 { "s" } else { " " },
+                i / c,
+                p / c
+            );
+        }
+        println!("{line}");
+    }
+    let best = (0..space.len())
+        .max_by(|&a, &b| {
+            let (x, y) = (mean(a), mean(b));
+            (x.0 + x.1).total_cmp(&(y.0 + y.1))
+        })
+        .unwrap_or(0);
+    let act = space.action(best)?;
+    let (i, p) = mean(best);
+    println!(
+        "  best on average: UAVs {:?} at κ {:?}: IoU {i:.3}, PQ {p:.3}",
+        act.uavs,
+        space.kappas_of(&act)
+    );
     Ok(())
+}
+
+#[derive(Args, Debug)]
+pub struct InfoArgs {
+    /// Utility table folder.
+    utility: PathBuf,
 }
 
 #[derive(Args, Debug)]
@@ -151,7 +229,7 @@ fn merge(a: &MergeArgs) -> Result<()> {
     let merged = UtilityTable::merge(&tables)?;
     merged.save(&a.out)?;
     println!("{}: {} sequences", a.out.display(), merged.sequences());
-    Ok(())
+    print_utility_summary(&merged)
 }
 
 // ------------------------------------------------------------------------------------------- train

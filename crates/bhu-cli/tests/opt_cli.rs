@@ -419,6 +419,9 @@ fn utility_command_writes_a_table() {
     ];
     let out = ok(&args, dir.path());
     assert!(out.contains("1 sequences × 8 actions"), "{out}");
+    let info = ok(&["opt", "info", u.to_str().unwrap()], dir.path());
+    assert!(info.contains("1 sequences × 8 actions (2 UAVs"), "{info}");
+    assert!(info.contains("best on average"), "{info}");
     let t = bhu_opt::utility::UtilityTable::load(&u).unwrap();
     assert_eq!(t.index.cameras, vec![0, 2]);
     assert_eq!(t.index.split, "train");

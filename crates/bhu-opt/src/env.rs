@@ -13,11 +13,14 @@
 //! also evaluated, so the search's codewords are the exact optimum of what the reward sees.
 //!
 //! # State encoding (eq. `state`)
-//! Per UAV u, in order (U × (2 + |P| + F + N_κ) floats, 4 × 41 = 164 by default):
+//! Per UAV u, in order (U × (2 + |P| + 2·rx·tx + F + N_κ) floats, 4 × 105 = 420 by default):
 //! - channel (what the BS estimates from H_{u,b}): `10 log₁₀(‖H_u‖²_F/σ²)/30` averaged over
 //!   resource elements; `10 log₁₀ max_c SNR_c / 30` with SNR_c = mean ‖H_u w_c‖²/σ² the
 //!   single-UAV SNR of codeword c; and the beam sweep `(SNR_c dB − max dB)/10` clipped to [−3, 0]
-//!   for every codeword c of the Type-I codebook (a compressed H: where each beam points);
+//!   for every codeword c of the Type-I codebook (where each beam points); and the mean of H_u over
+//!   resource elements, scaled to unit Frobenius norm and phase-referenced to its first entry, as
+//!   2·rx·tx real numbers (a compressed H: the spatial signature at the BS that decides how the
+//!   UAVs interfere, which the per-UAV SNRs cannot show);
 //! - images (what the UAV computes onboard, never ground truth): the F importance statistics of
 //!   the utility table, then its packet size at every κ in Mbit.
 
@@ -118,7 +121,7 @@ pub struct FrameTable {
     pub channel_frame: usize,
     /// The CSI, `[uav, subcarrier, csi_symbols, rx, tx]`.
     pub channel: UplinkChannel,
-    /// The channel part of the state, `[U × (2 + |P|)]`.
+    /// The channel part of the state, `[U × (2 + |P| + 2·rx·tx)]`.
     pub channel_features: Vec<f32>,
     /// The image part of the state, `[U × (F + N_κ)]`.
     pub image_features: Vec<f32>,
@@ -493,6 +496,31 @@ pub fn channel_features(
             snr.iter()
                 .map(|&s| ((db(s) - db(max)) / 10.0).clamp(-3.0, 0.0) as f32),
         );
+        // The direction of H_u itself (what tells the UAVs' interference apart): the mean over
+        // resource elements, unit Frobenius norm, phase referenced to its first entry.
+        let n = csi.rx * csi.tx;
+        let mut mean = vec![C64::new(0.0, 0.0); n];
+        for e in 0..re {
+            for (m, h) in mean.iter_mut().zip(csi.matrix(u, e)) {
+                *m += h / re as f64;
+            }
+        }
+        let norm = mean.iter().map(|h| h.norm_sqr()).sum::<f64>().sqrt();
+        let reference = mean
+            .iter()
+            .find(|h| h.norm() > 0.0)
+            .copied()
+            .unwrap_or(C64::new(1.0, 0.0));
+        let rot = reference.conj() / reference.norm();
+        for h in &mean {
+            let v = if norm > 0.0 {
+                h * rot / norm
+            } else {
+                C64::new(0.0, 0.0)
+            };
+            features.push(v.re as f32);
+            features.push(v.im as f32);
+        }
         best.push(arg);
     }
     (features, best)
