@@ -372,6 +372,10 @@ pub struct OptEvalArgs {
     /// Frames on which the search baselines' decision times are measured.
     #[arg(long, default_value_t = 20)]
     timing_frames: usize,
+    /// Evaluate on the training frames instead of the held-out ones (to tell under-fitting from
+    /// poor generalisation).
+    #[arg(long)]
+    on_train: bool,
     /// Print the report as JSON.
     #[arg(long)]
     json: bool,
@@ -401,22 +405,31 @@ fn eval(a: &OptEvalArgs) -> Result<()> {
     let udir = run_utility(&a.checkpoint, a.utility.as_deref())?;
     let table = UtilityTable::load(&udir)?;
     let (env, train_rows, test_rows) = build_env(table, &cfg, &udir)?;
+    let frames = if a.on_train { &train_rows } else { &test_rows };
     let report = evaluate(
         &env,
         &agent,
-        &test_rows,
+        frames,
         &train_rows,
         a.timing_frames,
         cfg.agent.seed,
     )?;
     let value = serde_json::to_value(&report)?;
-    write_json(&a.checkpoint.join("eval.json"), &value)?;
+    let name = if a.on_train {
+        "eval-train.json"
+    } else {
+        "eval.json"
+    };
+    write_json(&a.checkpoint.join(name), &value)?;
     if a.json {
         return print_json(&value);
     }
     println!(
-        "held-out frames: {}, λ = {}, α = {}",
-        report.frames, report.lambda, report.alpha
+        "{} frames: {}, λ = {}, α = {}",
+        if a.on_train { "training" } else { "held-out" },
+        report.frames,
+        report.lambda,
+        report.alpha
     );
     println!(
         "{:>14} {:>8} {:>8} {:>10} {:>8} {:>9} {:>9} {:>11}",

@@ -82,6 +82,9 @@ pub struct AgentConfig {
     pub q_learning_rate: f64,
     /// AdamW learning rate of θ_d (and the critic). Default 1e-3.
     pub denoiser_learning_rate: f64,
+    /// Denoiser (or critic) updates per environment step, each on its own replay mini-batch.
+    /// Default 1 (Algorithm 1).
+    pub denoiser_updates: usize,
     /// ε at step 0. Default 1.
     pub epsilon_start: f64,
     /// ε after `epsilon_decay_steps` (linear decay). Default 0.05.
@@ -120,6 +123,7 @@ impl Default for AgentConfig {
             replay_capacity: 20000,
             q_learning_rate: 1e-3,
             denoiser_learning_rate: 1e-3,
+            denoiser_updates: 1,
             epsilon_start: 1.0,
             epsilon_end: 0.05,
             epsilon_decay_steps: 3000,
@@ -175,6 +179,12 @@ impl AgentConfig {
             return bad(format!(
                 "ddim_steps must be in 1..=diffusion_steps ({}), got {}",
                 self.diffusion_steps, self.ddim_steps
+            ));
+        }
+        if self.denoiser_updates == 0 || self.denoiser_updates > 1000 {
+            return bad(format!(
+                "denoiser_updates must be in 1..=1000, got {}",
+                self.denoiser_updates
             ));
         }
         if self.checkpoint_every == 0 || self.log_every == 0 {
@@ -810,27 +820,33 @@ pub fn train(
             .map(|_| rng.gen_range(0..state.replay.len()))
             .collect();
         // 2. The denoiser (search labels, or the critic).
-        let d_loss = match ac.precoder_labels {
-            PrecoderLabels::Search => denoiser_step(
-                &mut agent,
-                &mut d_opt,
-                env,
-                &state.replay,
-                &batch,
-                &mut rng,
-                ac,
-            ),
-            PrecoderLabels::Critic => critic_step(
-                &mut agent,
-                &mut c_opt,
-                &mut d_opt,
-                env,
-                &state.replay,
-                &batch,
-                &mut rng,
-                ac,
-            ),
-        };
+        let mut d_loss = 0.0;
+        for k in 0..ac.denoiser_updates {
+            let extra: Vec<usize>;
+            let b = if k == 0 {
+                &batch
+            } else {
+                extra = (0..ac.batch_size.min(state.replay.len()))
+                    .map(|_| rng.gen_range(0..state.replay.len()))
+                    .collect();
+                &extra
+            };
+            d_loss += match ac.precoder_labels {
+                PrecoderLabels::Search => {
+                    denoiser_step(&mut agent, &mut d_opt, env, &state.replay, b, &mut rng, ac)
+                }
+                PrecoderLabels::Critic => critic_step(
+                    &mut agent,
+                    &mut c_opt,
+                    &mut d_opt,
+                    env,
+                    &state.replay,
+                    b,
+                    &mut rng,
+                    ac,
+                ),
+            } / ac.denoiser_updates as f64;
+        }
         // 4. θ_Q on ½(Q(S, A) − y)².
         if ac.gamma > 0.0
             && (target.is_none() || (ac.target_update_every > 0 && t % ac.target_update_every == 0))
