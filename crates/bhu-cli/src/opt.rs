@@ -320,6 +320,43 @@ impl TrainObserver for TrainProgress {
     }
 }
 
+/// Trains (or resumes) one run with a progress bar and writes its `run.json` (the utility
+/// table and the train / held-out frames, for `bhu opt eval` and `decide`).
+#[allow(clippy::too_many_arguments)]
+fn train_run(
+    cfg: &OptConfig,
+    env: &Environment,
+    train_frames: &[usize],
+    heldout_frames: &[usize],
+    dir: &Path,
+    resume: bool,
+    utility_dir: &Path,
+    label: &str,
+) -> Result<Agent> {
+    let mut obs = TrainProgress {
+        bar: progress(cfg.agent.steps as u64, label),
+    };
+    let agent = agent::train(
+        cfg,
+        env,
+        train_frames,
+        dir,
+        resume,
+        &Device::flex(),
+        &mut obs,
+    )?;
+    obs.bar.finish_and_clear();
+    write_json(
+        &dir.join("run.json"),
+        &json!({
+            "utility": utility_dir,
+            "train_frames": train_frames,
+            "heldout_frames": heldout_frames,
+        }),
+    )?;
+    Ok(agent)
+}
+
 fn train(a: &OptTrainArgs) -> Result<()> {
     let cfg = opt_config(a.config.as_deref(), a.lambda, a.labels.as_deref(), a.steps)?;
     let table = UtilityTable::load(&a.utility)?;
@@ -327,26 +364,15 @@ fn train(a: &OptTrainArgs) -> Result<()> {
     let utility_dir = std::fs::canonicalize(&a.utility)
         .with_context(|| format!("resolving {}", a.utility.display()))?;
     let t0 = std::time::Instant::now();
-    let mut obs = TrainProgress {
-        bar: progress(cfg.agent.steps as u64, "train"),
-    };
-    agent::train(
+    train_run(
         &cfg,
         &env,
         &train_rows,
+        &test_rows,
         &a.out,
         a.resume,
-        &Device::flex(),
-        &mut obs,
-    )?;
-    obs.bar.finish_and_clear();
-    write_json(
-        &a.out.join("run.json"),
-        &json!({
-            "utility": utility_dir,
-            "train_frames": train_rows,
-            "heldout_frames": test_rows,
-        }),
+        &utility_dir,
+        "train",
     )?;
     println!(
         "{}: {} steps on {} training frames ({} held out) in {:.1} s",
@@ -661,22 +687,15 @@ fn figures(a: &FiguresArgs) -> Result<()> {
             Some((agent, _, _)) => agent,
             None => {
                 let resume = dir.join("state.json").exists();
-                let mut obs = TrainProgress {
-                    bar: progress(cfg.agent.steps as u64, name),
-                };
-                let t = agent::train(
+                let t = train_run(
                     &cfg,
                     &env,
                     &train_rows,
+                    &test_rows,
                     &dir,
                     resume,
-                    &Device::flex(),
-                    &mut obs,
-                )?;
-                obs.bar.finish_and_clear();
-                write_json(
-                    &dir.join("run.json"),
-                    &json!({"utility": utility_dir, "train_frames": train_rows, "heldout_frames": test_rows}),
+                    &utility_dir,
+                    name,
                 )?;
                 // Decisions use a plain device.
                 Agent::load(&dir, &Device::flex()).map(|x| x.0).unwrap_or(t)

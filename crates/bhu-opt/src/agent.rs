@@ -784,12 +784,19 @@ pub fn train(
     let mut target: Option<QNet> = None;
     let n = train_frames.len();
     let mut window: Vec<WindowEntry> = Vec::new();
+    let mut order: (Option<usize>, Vec<usize>) = (None, Vec::new());
     while state.step < ac.steps {
         let t = state.step;
+        // One shuffle per episode (a pure function of the seed and the episode).
         let episode = t / n;
-        let mut order = train_frames.to_vec();
-        order.shuffle(&mut stream(ac.seed, "episode-order", &[episode as u64]));
-        let frame = order[t % n];
+        if order.0 != Some(episode) {
+            order.1 = train_frames.to_vec();
+            order
+                .1
+                .shuffle(&mut stream(ac.seed, "episode-order", &[episode as u64]));
+            order.0 = Some(episode);
+        }
+        let frame = order.1[t % n];
         let mut rng = stream(ac.seed, "step", &[t as u64]);
         // 1. ε-greedy over the joint actions.
         let s = env.frames[frame].state(env.space.uavs);
