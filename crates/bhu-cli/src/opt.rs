@@ -402,6 +402,9 @@ pub struct OptEvalArgs {
     /// poor generalisation).
     #[arg(long)]
     on_train: bool,
+    /// DDIM samples per decision (default: the run's `agent.ddim_candidates`).
+    #[arg(long)]
+    ddim_candidates: Option<usize>,
     /// Print the report as JSON.
     #[arg(long)]
     json: bool,
@@ -427,7 +430,10 @@ fn run_utility(run: &Path, utility: Option<&Path>) -> Result<PathBuf> {
 }
 
 fn eval(a: &OptEvalArgs) -> Result<()> {
-    let (agent, cfg, _) = Agent::load(&a.checkpoint, &Device::flex())?;
+    let (mut agent, cfg, _) = Agent::load(&a.checkpoint, &Device::flex())?;
+    if let Some(k) = a.ddim_candidates {
+        agent.set_ddim_candidates(k)?;
+    }
     let udir = run_utility(&a.checkpoint, a.utility.as_deref())?;
     let table = UtilityTable::load(&udir)?;
     let (env, train_rows, test_rows) = build_env(table, &cfg, &udir)?;
@@ -441,12 +447,13 @@ fn eval(a: &OptEvalArgs) -> Result<()> {
         cfg.agent.seed,
     )?;
     let value = serde_json::to_value(&report)?;
-    let name = if a.on_train {
-        "eval-train.json"
-    } else {
-        "eval.json"
+    let name = match (a.on_train, a.ddim_candidates) {
+        (true, None) => "eval-train.json".to_string(),
+        (false, None) => "eval.json".to_string(),
+        (true, Some(k)) => format!("eval-train-k{k}.json"),
+        (false, Some(k)) => format!("eval-k{k}.json"),
     };
-    write_json(&a.checkpoint.join(name), &value)?;
+    write_json(&a.checkpoint.join(&name), &value)?;
     if a.json {
         return print_json(&value);
     }
@@ -482,11 +489,14 @@ fn eval(a: &OptEvalArgs) -> Result<()> {
     }
     let pr = &report.precoder;
     println!(
-        "precoders on the agent's actions: DDIM {:.4} s vs search {:.4} s (efficiency {:.3}, optimal on {:.1} % of frames); {:.3} ms vs {:.1} ms per decision",
+        "precoders on the agent's actions: DDIM (best of {}) {:.4} s vs search {:.4} s (efficiency {:.3}, optimal on {:.1} % of frames; one sample: {:.4} s, efficiency {:.3}); {:.3} ms vs {:.1} ms per decision",
+        pr.ddim_candidates,
         pr.ddim_objective,
         pr.search_objective,
         pr.ddim_efficiency,
         100.0 * pr.ddim_optimal_fraction,
+        pr.ddim_single_objective,
+        pr.ddim_single_efficiency,
         pr.ddim_ms,
         pr.search_ms
     );
@@ -513,13 +523,19 @@ pub struct DecideArgs {
     /// Utility table (default: the one the run trained on).
     #[arg(long)]
     utility: Option<PathBuf>,
+    /// DDIM samples per decision (default: the run's `agent.ddim_candidates`).
+    #[arg(long)]
+    ddim_candidates: Option<usize>,
     /// Print JSON.
     #[arg(long)]
     json: bool,
 }
 
 fn decide(a: &DecideArgs) -> Result<()> {
-    let (agent, cfg, _) = Agent::load(&a.checkpoint, &Device::flex())?;
+    let (mut agent, cfg, _) = Agent::load(&a.checkpoint, &Device::flex())?;
+    if let Some(k) = a.ddim_candidates {
+        agent.set_ddim_candidates(k)?;
+    }
     let table = UtilityTable::load(&run_utility(&a.checkpoint, a.utility.as_deref())?)?;
     if a.sequence >= table.sequences() {
         bail!(

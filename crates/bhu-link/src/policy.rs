@@ -103,6 +103,183 @@ pub fn evaluate_precoders(
     })
 }
 
+/// The max latency max_u D_u/(R_u·B) of a few codeword combinations of one set of selected UAVs
+/// (a candidate list, e.g. a generative policy's samples), equal to
+/// [`evaluate_precoders`]`(..).max_latency_s()` and far cheaper per combination.
+///
+/// With h_{u,c}(e) = H_u(e)·w_c/σ and A(e) = I + H_effᴴH_eff/σ², R_u = (1/E) Σ_e log₂ max(1,
+/// 1/[A(e)⁻¹]_uu) (the MMSE closed form of `mimo::mmse_sinr`). Each UAV's columns are computed
+/// once per distinct codeword; a combination then costs one n×n Gram matrix and its LDLᴴ per
+/// resource element, in buffers reused across calls.
+pub struct LatencyScorer<'a> {
+    channel: &'a UplinkChannel,
+    codebook: &'a Codebook,
+    uavs: Vec<usize>,
+    bits: Vec<f64>,
+    inv_sigma: f64,
+    bandwidth_hz: f64,
+    /// `[j][codeword]` → h_{u_j,c}(e) for every resource element, `[E][rx]`.
+    cols: Vec<Vec<Option<Vec<C64>>>>,
+    gram: Vec<C64>,
+    inv_l: Vec<C64>,
+    d: Vec<f64>,
+}
+
+impl<'a> LatencyScorer<'a> {
+    /// A scorer for `uavs` sending `bits[j]` bits over `bandwidth_hz` (unit power: the channel is
+    /// power-scaled) with noise variance `noise_var` per receive antenna.
+    pub fn new(
+        channel: &'a UplinkChannel,
+        codebook: &'a Codebook,
+        uavs: &[usize],
+        bits: &[f64],
+        noise_var: f64,
+        bandwidth_hz: f64,
+    ) -> Result<Self, LinkError> {
+        if uavs.is_empty() || bits.len() != uavs.len() {
+            return Err(LinkError::Shape(format!(
+                "{} UAVs and {} data sizes (need ≥ 1 UAV and one size each)",
+                uavs.len(),
+                bits.len()
+            )));
+        }
+        for (i, &u) in uavs.iter().enumerate() {
+            if u >= channel.uavs || uavs[..i].contains(&u) {
+                return Err(LinkError::InvalidParameter(format!(
+                    "UAV {u} out of range or selected twice (the channel has {})",
+                    channel.uavs
+                )));
+            }
+        }
+        if !(noise_var.is_finite() && noise_var > 0.0) {
+            return Err(LinkError::InvalidParameter(format!(
+                "noise variance must be a positive finite number, got {noise_var}"
+            )));
+        }
+        if codebook.ports() != channel.tx {
+            return Err(LinkError::Shape(format!(
+                "the codebook has {} ports, the channel {} transmit antennas",
+                codebook.ports(),
+                channel.tx
+            )));
+        }
+        let n = uavs.len();
+        Ok(Self {
+            channel,
+            codebook,
+            uavs: uavs.to_vec(),
+            bits: bits.to_vec(),
+            inv_sigma: 1.0 / noise_var.sqrt(),
+            bandwidth_hz,
+            cols: vec![vec![None; codebook.len()]; n],
+            gram: vec![C64::new(0.0, 0.0); n * n],
+            inv_l: vec![C64::new(0.0, 0.0); n * n],
+            d: vec![0.0; n],
+        })
+    }
+
+    fn ensure_columns(&mut self, j: usize, c: usize) {
+        if self.cols[j][c].is_some() {
+            return;
+        }
+        let ch = self.channel;
+        let (rx, tx) = (ch.rx, ch.tx);
+        let w = &self.codebook.codewords[c].w;
+        let mut out = Vec::with_capacity(ch.resource_elements() * rx);
+        for e in 0..ch.resource_elements() {
+            let h = ch.matrix(self.uavs[j], e);
+            for r in 0..rx {
+                let v: C64 = (0..tx).map(|t| h[r * tx + t] * w[t]).sum();
+                out.push(v * self.inv_sigma);
+            }
+        }
+        self.cols[j][c] = Some(out);
+    }
+
+    /// max_u D_u/(R_u·B) in seconds for one codeword per selected UAV.
+    pub fn max_latency_s(&mut self, codewords: &[usize]) -> Result<f64, LinkError> {
+        let n = self.uavs.len();
+        if codewords.len() != n {
+            return Err(LinkError::Shape(format!(
+                "{n} UAVs but {} codewords",
+                codewords.len()
+            )));
+        }
+        if let Some(&c) = codewords.iter().find(|&&c| c >= self.codebook.len()) {
+            return Err(LinkError::InvalidParameter(format!(
+                "codeword {c} out of range (the codebook has {})",
+                self.codebook.len()
+            )));
+        }
+        for (j, &c) in codewords.iter().enumerate() {
+            self.ensure_columns(j, c);
+        }
+        let rx = self.channel.rx;
+        let res = self.channel.resource_elements();
+        let cols: Vec<&[C64]> = codewords
+            .iter()
+            .enumerate()
+            .map(|(j, &c)| self.cols[j][c].as_deref().unwrap_or(&[]))
+            .collect();
+        let mut log_sum = vec![0.0; n];
+        let (a, m, d) = (&mut self.gram, &mut self.inv_l, &mut self.d);
+        for e in 0..res {
+            // A = I + HᴴH/σ² (lower triangle).
+            for i in 0..n {
+                let hi = &cols[i][e * rx..(e + 1) * rx];
+                for k in 0..=i {
+                    let hk = &cols[k][e * rx..(e + 1) * rx];
+                    let g: C64 = hi.iter().zip(hk).map(|(x, y)| x.conj() * y).sum();
+                    a[i * n + k] = g + if i == k { 1.0 } else { 0.0 };
+                }
+            }
+            // LDLᴴ in place: a[i][k] (k < i) becomes L_ik.
+            for i in 0..n {
+                let mut di = a[i * n + i].re;
+                for k in 0..i {
+                    di -= a[i * n + k].norm_sqr() * d[k];
+                }
+                if !(di.is_finite() && di > 0.0) {
+                    return Err(LinkError::NonFinite(
+                        "I + HᴴH/σ² is not positive definite".into(),
+                    ));
+                }
+                d[i] = di;
+                for r in i + 1..n {
+                    let mut v = a[r * n + i];
+                    for k in 0..i {
+                        v -= a[r * n + k] * a[i * n + k].conj() * d[k];
+                    }
+                    a[r * n + i] = v / di;
+                }
+            }
+            // M = L⁻¹ (unit lower triangular), then [A⁻¹]_uu = Σ_j |M_ju|²/d_j.
+            for i in 0..n {
+                m[i * n + i] = C64::new(1.0, 0.0);
+                for k in 0..i {
+                    let mut v = C64::new(0.0, 0.0);
+                    for l in k..i {
+                        v -= a[i * n + l] * m[l * n + k];
+                    }
+                    m[i * n + k] = v;
+                }
+            }
+            for (u, acc) in log_sum.iter_mut().enumerate() {
+                let inv: f64 = (u..n).map(|j| m[j * n + u].norm_sqr() / d[j]).sum();
+                *acc += (1.0 / inv).max(1.0).log2();
+            }
+        }
+        let mut worst: f64 = 0.0;
+        for (acc, &b) in log_sum.iter().zip(&self.bits) {
+            worst = worst.max(latency_s(b, acc / res as f64, self.bandwidth_hz));
+        }
+        if worst.is_nan() {
+            return Err(LinkError::NonFinite("latency".into()));
+        }
+        Ok(worst)
+    }
+}
+
 /// The channel seen by the precoder search: the first `symbols` OFDM symbols of every
 /// subcarrier (CSI at the slot's start).
 pub fn first_symbols(ch: &UplinkChannel, symbols: usize) -> Result<UplinkChannel, LinkError> {

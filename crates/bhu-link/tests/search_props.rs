@@ -211,3 +211,44 @@ fn bad_inputs_are_errors() {
     ));
     assert!(exhaustive_search(&base, &Objective::SumRate, 100).is_err());
 }
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(48))]
+
+    /// The candidate scorer is the same max latency as the general MMSE evaluation, whatever the
+    /// order in which combinations (and so its column cache) are visited.
+    #[test]
+    fn latency_scorer_equals_evaluate_precoders(
+        seed in any::<u64>(), n in 1usize..5, res in 1usize..12, noise in 0.01f64..2.0,
+        picks in proptest::collection::vec(0usize..32, 4 * 6),
+    ) {
+        use bhu_link::policy::{evaluate_precoders, LatencyScorer};
+        let ch = random_channel(seed, 4, res, 8, 4);
+        let cb = Codebook::for_ports(4).unwrap();
+        let uavs: Vec<usize> = (0..n).map(|i| (seed as usize + i) % 4).collect();
+        let bits: Vec<f64> = (0..n).map(|i| 2e5 * (1.0 + i as f64)).collect();
+        let mut scorer = LatencyScorer::new(&ch, &cb, &uavs, &bits, noise, 1.08e6).unwrap();
+        for combo in picks.chunks(4) {
+            let cw = &combo[..n];
+            let fast = scorer.max_latency_s(cw).unwrap();
+            let slow = evaluate_precoders(&ch, &cb, &uavs, cw, &bits, noise, 1.08e6)
+                .unwrap()
+                .max_latency_s();
+            prop_assert!((fast - slow).abs() <= 1e-9 * slow.abs().max(1e-12), "{fast} vs {slow}");
+        }
+    }
+}
+
+#[test]
+fn latency_scorer_rejects_bad_input() {
+    use bhu_link::policy::LatencyScorer;
+    let ch = random_channel(1, 4, 3, 8, 4);
+    let cb = Codebook::for_ports(4).unwrap();
+    assert!(LatencyScorer::new(&ch, &cb, &[], &[], 1.0, 1e6).is_err());
+    assert!(LatencyScorer::new(&ch, &cb, &[0, 0], &[1.0, 1.0], 1.0, 1e6).is_err());
+    assert!(LatencyScorer::new(&ch, &cb, &[4], &[1.0], 1.0, 1e6).is_err());
+    assert!(LatencyScorer::new(&ch, &cb, &[0], &[1.0], f64::NAN, 1e6).is_err());
+    let mut s = LatencyScorer::new(&ch, &cb, &[0, 1], &[1.0, 1.0], 1.0, 1e6).unwrap();
+    assert!(s.max_latency_s(&[0]).is_err());
+    assert!(s.max_latency_s(&[0, 32]).is_err());
+}

@@ -3,8 +3,10 @@
 //! default networks:
 //!
 //! - `q_forward`: the Q-network over the 255 joint actions for one state;
-//! - `ddim_precoders`: D = 10 DDIM steps of the denoiser for one action and the projection to
-//!   codewords (what the agent runs instead of the search);
+//! - `ddim_precoders`: D = 10 DDIM steps of the denoiser for one action, a batch of
+//!   `ddim_candidates` = 16 samples, each projected to codewords and the lowest-latency one kept
+//!   (what the agent runs instead of the search); `ddim_single`: one sample, no evaluation;
+//! - `evaluate_candidate`: the MMSE rates and max latency of one candidate (of the 16 above);
 //! - `search_4_uavs`: the exact joint min-max-latency search of the same 4-UAV action
 //!   (32⁴ = 1,048,576 combinations), the search-based labels' cost per decision;
 //! - `labels_all_actions`: all 255 actions' exact searches of one frame (the oracle's cost).
@@ -32,6 +34,13 @@ fn decision(c: &mut Criterion) {
     g.bench_function("q_forward", |b| b.iter(|| black_box(agent.greedy(&state))));
     g.bench_function("ddim_precoders", |b| {
         b.iter(|| black_box(agent.precoders(&env, 0, full, 0)))
+    });
+    g.bench_function("ddim_single", |b| {
+        b.iter(|| black_box(agent.precoders_with(&env, 0, full, 0, 1)))
+    });
+    let cw = agent.precoders_with(&env, 0, full, 0, 1);
+    g.bench_function("evaluate_candidate", |b| {
+        b.iter(|| black_box(env.step(0, full, &cw).expect("step")))
     });
     let fr = &env.frames[0];
     let problem = SearchProblem {

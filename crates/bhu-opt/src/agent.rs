@@ -6,7 +6,10 @@
 //!    label w₀; θ_d takes one step on eq. `Difussion loss`, ‖ŵ₀(w_τ, τ, c) − w₀‖², over a replay
 //!    mini-batch with τ ~ U{1..T} and w_τ from eq. `noised precoding`;
 //! 3. DDIM (η = 0, D steps, eq. `DDIM trajectory`) generates w̄₀ for (S_t, A), which is unflattened
-//!    and projected per selected UAV to the Type-I codeword maximising |w̄ᴴc|;
+//!    and projected per selected UAV to the Type-I codeword maximising |w̄ᴴc|. `ddim_candidates`
+//!    samples are drawn in one batch and the one with the lowest max latency on the frame's CSI
+//!    is kept (best-of-K, as GDMOPT-style generative optimisers sample several solutions and
+//!    keep the best: the BS has the CSI, and scoring K candidates costs µs, not the |P|ⁿ search);
 //! 4. the reward of eq. `reward` with those codewords; θ_Q takes one step on
 //!    eq. `loss_fucntion_DRL`, ½(Q(S, A) − R)², over a replay mini-batch (γ = 0: the paper's
 //!    one-step target; γ > 0 adds γ·max Q_target(S') of the next frame).
@@ -36,6 +39,7 @@ use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
 use bhu_link::codebook::Codebook;
+use bhu_link::policy::LatencyScorer;
 use bhu_link::rng::stream;
 use bhu_link::C64;
 use bhu_perception::checkpoint::{load_safetensors, renumber_params, save_safetensors};
@@ -99,6 +103,11 @@ pub struct AgentConfig {
     pub diffusion_steps: usize,
     /// DDIM steps D ≪ T. Default 10.
     pub ddim_steps: usize,
+    /// DDIM samples drawn per decision (one batch, seeded noise rows). Each is projected to
+    /// codewords, and the one with the lowest max latency on the frame's CSI is used, as the BS
+    /// can evaluate eq. `transmission data1` for a handful of candidates at µs cost (the search
+    /// evaluates all |P|ⁿ). 1 = a single sample. Default 16.
+    pub ddim_candidates: usize,
     /// β schedule. Default linear 1e-4 … 0.02.
     pub schedule: BetaSchedule,
     /// Denoiser condition. Default `channel`.
@@ -131,6 +140,7 @@ impl Default for AgentConfig {
             target_update_every: 200,
             diffusion_steps: 100,
             ddim_steps: 10,
+            ddim_candidates: 16,
             schedule: BetaSchedule::default(),
             condition: Condition::Channel,
             precoder_labels: PrecoderLabels::Search,
@@ -179,6 +189,12 @@ impl AgentConfig {
             return bad(format!(
                 "ddim_steps must be in 1..=diffusion_steps ({}), got {}",
                 self.diffusion_steps, self.ddim_steps
+            ));
+        }
+        if self.ddim_candidates == 0 || self.ddim_candidates > 1024 {
+            return bad(format!(
+                "ddim_candidates must be in 1..=1024, got {}",
+                self.ddim_candidates
             ));
         }
         if self.denoiser_updates == 0 || self.denoiser_updates > 1000 {
@@ -549,6 +565,7 @@ impl Agent {
             .expect("validated D");
         let b = w.dims()[0];
         let te = self.config.nets.time_embedding;
+        let cterm = self.denoiser.condition_term(c);
         for i in (0..taus.len()).rev() {
             let (tau, prev) = (taus[i], if i == 0 { 0 } else { taus[i - 1] });
             let emb = tensor2(
@@ -557,7 +574,9 @@ impl Agent {
                 te,
                 &self.device,
             );
-            let hat = self.denoiser.forward(w.clone(), emb, c.clone());
+            let hat = self
+                .denoiser
+                .forward_conditioned(w.clone(), emb, cterm.clone());
             let (c0, ct) = self
                 .schedule
                 .ddim_coefficients(tau, prev)
@@ -578,6 +597,16 @@ impl Agent {
             .collect()
     }
 
+    /// Overrides [`AgentConfig::ddim_candidates`] (an evaluation setting; the networks do not
+    /// depend on it).
+    pub fn set_ddim_candidates(&mut self, candidates: usize) -> Result<(), OptError> {
+        let mut c = self.config.clone();
+        c.ddim_candidates = candidates;
+        c.validate()?;
+        self.config = c;
+        Ok(())
+    }
+
     /// The agent's decision on a frame: (action, codewords per selected UAV).
     pub fn decide(&self, env: &Environment, frame: usize, noise_index: u64) -> (usize, Vec<usize>) {
         let state = env.frames[frame].state(env.space.uavs);
@@ -586,7 +615,8 @@ impl Agent {
         (action, codewords)
     }
 
-    /// DDIM precoders of an action on a frame, projected to codewords.
+    /// DDIM precoders of an action on a frame, projected to codewords: the best of
+    /// `ddim_candidates` samples (see [`AgentConfig::ddim_candidates`]).
     pub fn precoders(
         &self,
         env: &Environment,
@@ -594,10 +624,66 @@ impl Agent {
         action: usize,
         noise_index: u64,
     ) -> Vec<usize> {
+        self.precoders_with(env, frame, action, noise_index, self.config.ddim_candidates)
+    }
+
+    /// The projected codewords of `candidates` DDIM samples (≥ 1) of an action on a frame, one
+    /// batch. Sample i starts from row i of the seeded noise (row 0 is the single-sample draw's).
+    pub fn candidates(
+        &self,
+        env: &Environment,
+        frame: usize,
+        action: usize,
+        noise_index: u64,
+        candidates: usize,
+    ) -> Vec<Vec<usize>> {
+        let k = candidates.max(1);
         let c = condition(env, frame, action, self.config.condition);
-        let w = self.generate(&[c], self.noise("ddim-decide", noise_index, 1));
+        let w = self.generate(&vec![c; k], self.noise("ddim-decide", noise_index, k));
         let a = env.space.action(action).expect("valid action");
-        project(&env.codebook, &w, &a.uavs)
+        w.chunks(self.dims.precoder)
+            .map(|sample| project(&env.codebook, sample, &a.uavs))
+            .collect()
+    }
+
+    /// [`Agent::precoders`] with `candidates` samples: the candidate with the lowest max latency
+    /// on the frame's CSI (the first one on ties; candidates = 1 skips the scoring).
+    pub fn precoders_with(
+        &self,
+        env: &Environment,
+        frame: usize,
+        action: usize,
+        noise_index: u64,
+        candidates: usize,
+    ) -> Vec<usize> {
+        let mut all = self.candidates(env, frame, action, noise_index, candidates);
+        if all.len() == 1 {
+            return all.swap_remove(0);
+        }
+        let a = env.space.action(action).expect("valid action");
+        let bits = env.action_bits(frame, action).unwrap_or_default();
+        let fr = &env.frames[frame];
+        let Ok(mut scorer) = LatencyScorer::new(
+            &fr.channel,
+            &env.codebook,
+            &a.uavs,
+            &bits,
+            env.noise_var,
+            env.bandwidth_hz,
+        ) else {
+            return all.swap_remove(0);
+        };
+        let mut best = (0, f64::INFINITY);
+        for (i, cw) in all.iter().enumerate() {
+            if all[..i].contains(cw) {
+                continue;
+            }
+            let latency = scorer.max_latency_s(cw).unwrap_or(f64::INFINITY);
+            if latency < best.1 {
+                best = (i, latency);
+            }
+        }
+        all.swap_remove(best.0)
     }
 
     /// Saves the networks and `state.json` into a run folder (optimiser states beside).

@@ -90,7 +90,13 @@ pub struct PrecoderStats {
     pub ddim_efficiency: f64,
     /// Fraction of frames where DDIM found the exact optimum's latency.
     pub ddim_optimal_fraction: f64,
-    /// Mean DDIM generation + projection time, ms.
+    /// DDIM samples per decision (the best one is used).
+    pub ddim_candidates: usize,
+    /// Mean min-max latency of a single DDIM sample (the first candidate), s.
+    pub ddim_single_objective: f64,
+    /// Mean of search/single-sample latency per frame.
+    pub ddim_single_efficiency: f64,
+    /// Mean DDIM generation + projection (+ candidate evaluation) time, ms.
     pub ddim_ms: f64,
     /// Mean exact-search time of the same actions, ms.
     pub search_ms: f64,
@@ -157,7 +163,11 @@ pub fn evaluate(
         let (ld, ls) = (o.link.max_latency_s(), exact.link.max_latency_s());
         prec.ddim_objective += ld;
         prec.search_objective += ls;
-        prec.ddim_efficiency += if ld > 0.0 { (ls / ld).min(1.0) } else { 1.0 };
+        prec.ddim_efficiency += efficiency(ls, ld);
+        let single = agent.precoders_with(env, f, a, 1_000_000 + i as u64, 1);
+        let l1 = env.step(f, a, &single)?.link.max_latency_s();
+        prec.ddim_single_objective += l1;
+        prec.ddim_single_efficiency += efficiency(ls, l1);
         if ld <= ls * (1.0 + 1e-9) {
             prec.ddim_optimal_fraction += 1.0;
         }
@@ -173,6 +183,9 @@ pub fn evaluate(
     prec.ddim_objective /= n;
     prec.search_objective /= n;
     prec.ddim_efficiency /= n;
+    prec.ddim_single_objective /= n;
+    prec.ddim_single_efficiency /= n;
+    prec.ddim_candidates = agent.config.ddim_candidates;
     prec.ddim_optimal_fraction /= n;
     // DDIM alone (without the Q-network) on the timed frames.
     let mut ddim_only = 0.0;
@@ -277,6 +290,15 @@ pub fn evaluate(
         precoder: prec,
         best_fixed_action: best_fixed.0,
     })
+}
+
+/// search/DDIM latency of one frame, at most 1 (the search is optimal).
+fn efficiency(search_s: f64, ddim_s: f64) -> f64 {
+    if ddim_s > 0.0 {
+        (search_s / ddim_s).min(1.0)
+    } else {
+        1.0
+    }
 }
 
 /// Wall time of the exact min-max-latency search of one action on one frame, s.

@@ -185,6 +185,52 @@ impl Denoiser {
     pub fn forward(&self, w_tau: Tensor<2>, emb: Tensor<2>, cond: Tensor<2>) -> Tensor<2> {
         self.mlp.forward(Tensor::cat(vec![w_tau, emb, cond], 1))
     }
+
+    /// The condition's share of the first layer, c·W_c + b: constant along a DDIM chain, so a
+    /// chain computes it once instead of at every step (the condition is most of the input).
+    ///
+    /// # Shapes
+    /// `cond` `[batch, cond]` → `[batch, hidden₀]`
+    pub fn condition_term(&self, cond: Tensor<2>) -> Tensor<2> {
+        let first = &self.mlp.layers[0];
+        let weight = first.weight.val();
+        let [din, dout] = weight.dims();
+        let c = cond.dims()[1];
+        let wc = weight.slice([din - c..din, 0..dout]);
+        let out = cond.matmul(wc);
+        match &first.bias {
+            Some(b) => out + b.val().unsqueeze_dim(0),
+            None => out,
+        }
+    }
+
+    /// [`Denoiser::forward`] from a precomputed [`Denoiser::condition_term`] (equal up to float
+    /// rounding).
+    ///
+    /// # Shapes
+    /// `w_tau` `[batch, dim]`, `emb` `[batch, time_embedding]`, `cterm` `[batch, hidden₀]` →
+    /// ŵ₀ `[batch, dim]`
+    pub fn forward_conditioned(
+        &self,
+        w_tau: Tensor<2>,
+        emb: Tensor<2>,
+        cterm: Tensor<2>,
+    ) -> Tensor<2> {
+        let layers = &self.mlp.layers;
+        let weight = layers[0].weight.val();
+        let dout = weight.dims()[1];
+        let x = Tensor::cat(vec![w_tau, emb], 1);
+        let k = x.dims()[1];
+        let mut h = relu(x.matmul(weight.slice([0..k, 0..dout])) + cterm);
+        let n = layers.len();
+        for (i, layer) in layers.iter().enumerate().skip(1) {
+            h = layer.forward(h);
+            if i + 1 < n {
+                h = relu(h);
+            }
+        }
+        h
+    }
 }
 
 /// The precoder critic of the label-free variant: predicts the latency term −L/L_unit of an
@@ -213,5 +259,38 @@ impl Critic {
     /// `cond` `[batch, cond]`, `w` `[batch, dim]` → `[batch, 1]`
     pub fn forward(&self, cond: Tensor<2>, w: Tensor<2>) -> Tensor<2> {
         self.mlp.forward(Tensor::cat(vec![cond, w], 1))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    #[test]
+    fn conditioned_forward_equals_the_concatenated_input() {
+        let dev = Device::flex();
+        let mut rng = rand_chacha::ChaCha20Rng::seed_from_u64(3);
+        let cfg = NetsConfig::default();
+        let d = Denoiser::new(8, 20, &cfg, &mut rng, &dev);
+        let t = |rows: usize, cols: usize, rng: &mut rand_chacha::ChaCha20Rng| {
+            let v: Vec<f32> = (0..rows * cols).map(|_| rng.gen_range(-1.0..1.0)).collect();
+            Tensor::<2>::from_data(TensorData::new(v, [rows, cols]), &dev)
+        };
+        let (w, emb, c) = (t(5, 8, &mut rng), t(5, 16, &mut rng), t(5, 20, &mut rng));
+        let full: Vec<f32> = d
+            .forward(w.clone(), emb.clone(), c.clone())
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap();
+        let split: Vec<f32> = d
+            .forward_conditioned(w, emb, d.condition_term(c))
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap();
+        assert_eq!(full.len(), 40);
+        for (a, b) in full.iter().zip(&split) {
+            assert!((a - b).abs() < 1e-5, "{a} vs {b}");
+        }
     }
 }

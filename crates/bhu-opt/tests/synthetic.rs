@@ -55,6 +55,25 @@ fn the_agent_finds_the_known_best_action() {
         assert_eq!(a, best, "frame {f}");
         assert_eq!(cws.len(), env.space.action(best).unwrap().uavs.len());
     }
+    // Best of K: the kept candidate is the lowest-latency one of the batch, and K = 1 is the
+    // batch's first sample.
+    let latency =
+        |cw: &[usize], f: usize, a: usize| env.step(f, a, cw).unwrap().link.max_latency_s();
+    let full = env.space.len() - 1;
+    for &f in te.iter().chain(&tr) {
+        let all = agent.candidates(&env, f, full, 7, 16);
+        assert_eq!(all.len(), 16);
+        assert_eq!(all[0], agent.precoders_with(&env, f, full, 7, 1));
+        let best = agent.precoders_with(&env, f, full, 7, 16);
+        let min = all
+            .iter()
+            .map(|cw| latency(cw, f, full))
+            .fold(f64::INFINITY, f64::min);
+        assert!(
+            (latency(&best, f, full) - min).abs() <= 1e-9 * min,
+            "frame {f}"
+        );
+    }
     let report = evaluate(&env, &agent, &te, &tr, 2, 0).unwrap();
     let agent_r = report.policies["agent"].reward;
     let oracle_r = report.policies["oracle"].reward;
