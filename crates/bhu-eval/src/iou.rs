@@ -113,6 +113,11 @@ impl IouAccumulator {
     }
 
     /// `IoU = TP / (TP + FP + FN)`; 0.0 when `TP + FP + FN = 0` (FIERY's `absent_score`).
+    ///
+    /// The vehicle IoU of eq. `IoU`, computed differently: the paper averages the per-frame ratios
+    /// Σ ℓ̂·ℓ / Σ (ℓ̂ + ℓ − ℓ̂·ℓ) over the frames. bhu-eval, as FIERY, pools TP, FP and FN over
+    /// every pixel of every frame of the whole set and takes one ratio, so each frame weighs by its
+    /// TP + FP + FN pixels, not equally.
     pub fn iou(&self) -> f64 {
         let den = self.tp + self.fp + self.fn_;
         if den == 0 {

@@ -89,6 +89,11 @@ impl PanopticCounts {
     }
 
     /// PQ, SQ and RQ from these counts (FIERY's `compute`).
+    ///
+    /// eq. `Recognition Quality`: PQ = SQ × RQ with SQ = Σ_TP IoU / |TP| and
+    /// RQ = |TP| / (|TP| + ½|FP| + ½|FN|). bhu computes PQ = Σ_TP IoU / D directly, which is the
+    /// same product. The max(·, 1) guards make an empty set score 0 (FIERY's choice; the paper
+    /// leaves 0/0 open).
     pub fn scores(&self) -> PanopticScores {
         let raw = self.denominator();
         let d = raw.max(1.0);
@@ -372,6 +377,12 @@ impl PanopticAccumulator {
     }
 
     /// Vehicle-class PQ, SQ, RQ (FIERY's `compute()[·][vehicles_id]`).
+    ///
+    /// The PQ over frames of eq. `Panoptic Quality 1`, computed differently: the paper sums the
+    /// per-frame ratios Σ IoU_t / (TP_t + ½FP_t + ½FN_t) over t = 1 … F−1. bhu-eval, as FIERY,
+    /// pools TP, FP, FN and Σ IoU over every frame of every sequence and divides once. It is also
+    /// temporally consistent (VPQ): a target matched to another prediction id than in an earlier
+    /// frame of its sequence counts as FN + FP, not TP.
     pub fn scores(&self) -> PanopticScores {
         self.vehicles.scores()
     }

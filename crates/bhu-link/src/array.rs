@@ -208,6 +208,9 @@ impl UpaConfig {
     /// for an array lying in the x–y plane: a_x[n] = e^{j2π d n sinθ cosφ}/√N1,
     /// a_y[m] = e^{j2π d m sinθ sinφ}/√N2, θ the elevation (zenith) angle, φ the azimuth. One entry per
     /// element position, N2 fastest (no polarisation).
+    ///
+    /// The Kronecker product is the BS response a_r of eq. `BS Impulse Response`; the UAV's a_t is
+    /// the same function of its own array.
     pub fn steering_vector(&self, dir: Direction) -> Vec<C64> {
         let (st, _) = dir.zenith_rad.sin_cos();
         let (sp, cp) = dir.azimuth_rad.sin_cos();

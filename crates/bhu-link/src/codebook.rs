@@ -140,6 +140,13 @@ pub struct Codebook {
 }
 
 impl Codebook {
+    /// Builds the codebook, the precoder set P_tx of constraint `o1b`.
+    ///
+    /// The paper's Remark 1 with N_x = N1, N_y = N2, n_x = i11, n_y = i12, m = i2: the DFT
+    /// vectors C_{n_x}, C_{n_y} (eqs. `B1`, `B2`), the co-phasing ψ_m = e^{jπm/2} (eq. `B4`),
+    /// v = C_{n_x} ⊗ C_{n_y} (eq. `B5`, n2 fastest) and W = [v; ψ_m v]/√(2·N1·N2) (eq. `B6`, i.e.
+    /// the block form with W_adj of eqs. `B2`, `B3`). Every codeword has unit norm (constraint
+    /// `o1c`). The 2-port case (TS 38.214 Table 5.2.2.2.1-1) has no DFT part.
     pub fn new(config: CodebookConfig) -> Result<Self, LinkError> {
         config.validate(true)?;
         let p = config.ports();

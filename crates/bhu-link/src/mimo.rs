@@ -81,6 +81,13 @@ impl UplinkChannel {
     }
 
     /// H_eff at resource element `re` for the given (uav, precoder, power) triples.
+    ///
+    /// This is H_eff = A_b H_b W_b of eq. `received signal 2`, with A_u = a_u I (eq. `uppercase_a`),
+    /// the block matrices of eq. `transmit symbol vector` and the stacked form of
+    /// eq. `received signal 1`. bhu never forms the block-diagonal H_b, W_b or the 0/1 selector A_b:
+    /// column j is √p_u H_u W_u of the j-th listed UAV. A UAV with a_u = 0 is not listed, so it gets
+    /// no column, where the paper's H_eff has a zero column. bhu's own callers pass p = 1, because
+    /// [`crate::channel::ChannelSimulator::frame`] already returns √p·H.
     pub fn effective(&self, re: usize, users: &[(usize, &[C64], f64)]) -> CMatrix {
         let mut m = CMatrix::zeros(self.rx, users.len());
         for (j, &(u, w, p)) in users.iter().enumerate() {
@@ -131,7 +138,8 @@ fn regularised_gram(heff: &CMatrix, noise_var: f64) -> Result<Ldl, LinkError> {
     Ldl::new(&a).ok_or_else(|| LinkError::NonFinite("I + HᴴH/σ² is not positive definite".into()))
 }
 
-/// MMSE equaliser G = (H_effᴴH_eff + σ²I)⁻¹ H_effᴴ (eq. `MMSE q`), `[n, rx]`.
+/// MMSE equaliser G = (H_effᴴH_eff + σ²I)⁻¹ H_effᴴ (eqs. `MMSE`, `MMSE q`: the same formula, the
+/// second written with H_eff = A_b H_b W_b), `[n, rx]`.
 pub fn mmse_equalizer(heff: &CMatrix, noise_var: f64) -> Result<CMatrix, LinkError> {
     check_noise(noise_var)?;
     let mut a = heff.gram();
@@ -143,6 +151,10 @@ pub fn mmse_equalizer(heff: &CMatrix, noise_var: f64) -> Result<CMatrix, LinkErr
 }
 
 /// SINR from an explicit equaliser (eq. `SINR_UAV`), the definition the closed form must equal.
+///
+/// `gh` = G·H_eff is the U×U matrix of eq. `post-equalization vector`; its row u splits x̂_u into
+/// the wanted, interference and noise terms of eq. `received signal_MUMIMO`, whose powers form the
+/// ratio. Only the powers are computed, no symbols.
 pub fn sinr_from_equalizer(g: &CMatrix, heff: &CMatrix, noise_var: f64) -> Vec<f64> {
     let gh = g.matmul(heff);
     (0..heff.cols)
@@ -190,6 +202,12 @@ pub fn mean_rates(
 }
 
 /// SINR of each user at each resource element, `[K·S][n]`.
+///
+/// One H_eff per resource element (k, s) of the signal model of eq. `received signal`:
+/// y_b[k][s] = Σ_u a_u H_u[k][s] W_u √p_u x_u[k][s] + n_b. The association a_u ∈ {0, 1}
+/// (eq. `lowercase_x`, constraint `o1d`) is the list `uavs`: a_u = 1 exactly for the UAVs in it.
+/// bhu has one BS, so a_{u,b} is a_u. No symbols x or noise n are drawn: the SINR depends only on
+/// H_eff and σ², so the model is evaluated in closed form ([`mmse_sinr`]).
 pub fn per_re_sinr(
     channel: &UplinkChannel,
     uavs: &[usize],

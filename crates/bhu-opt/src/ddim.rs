@@ -129,7 +129,7 @@ impl Schedule {
         Ok(w0.iter().zip(eps).map(|(w, e)| a * w + b * e).collect())
     }
 
-    /// (μ_τ, σ²_τ) of q(w_{τ−1} | w_τ, w₀) (eqs. `mu`, `sigma`).
+    /// (μ_τ, σ²_τ) of q(w_{τ−1} | w_τ, w₀) (eqs. `intermediate reverse transition`, `mu`, `sigma`).
     pub fn posterior(
         &self,
         w_tau: &[f64],

@@ -237,6 +237,11 @@ impl PerceptionConfig {
     }
 
     /// The BEV grid of [`range`](Self::range).
+    ///
+    /// The BEV plane of eq. `BEV grid`. Difference: the paper derives the size from the range,
+    /// W_bev = ⌊(w_max − w_min)/Δ_w⌋ (H_bev alike); bhu's two named grids fix the size (200 × 200),
+    /// the lower bounds and the resolution, and derive the upper bounds (x_max = x_min + rows·Δ).
+    /// Both give the same grids: 100 m / 0.5 m = 50 m / 0.25 m = 200.
     pub fn grid(&self) -> Result<bhu_scene::targets::BevGrid, ConfigError> {
         bhu_scene::targets::BevGrid::named(&self.range).ok_or_else(|| {
             ConfigError::Invalid(format!("range must be long or short, got {:?}", self.range))

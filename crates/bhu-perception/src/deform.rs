@@ -300,6 +300,12 @@ impl MsDeformAttn {
     /// - `input_flatten`: `[B, S, C]`, levels flattened and concatenated as `spatial_shapes`
     /// - `spatial_shapes`: `(H_l, W_l)` per level
     /// - returns `[B, Q, C]`
+    ///
+    /// eq. `deformable attention 1`: Σ_l Σ_n A_{q,l,n} φ_v Z^(l)(p_q + Δp_{q,l,n}) with
+    /// Σ_{l,n} A_{q,l,n} = 1 (the softmax), φ_v = `value_proj`, Δp from `sampling_offsets` and
+    /// the bilinear sampling of [`ms_deform_attn_core`]. Differences, Deformable DETR's form: the
+    /// sum runs per head (`n_heads` heads, each with its own A summing to 1), and the heads'
+    /// outputs are concatenated and passed through `output_proj`, which the paper's formula omits.
     pub fn forward(
         &self,
         query: Tensor<3>,

@@ -1,4 +1,4 @@
-//! bhu's ground-server perception models, on burn 0.22 (see `FRAMEWORK.md`).
+//! bhu's ground-server perception models, on burn 0.22.
 //!
 //! The model ([`model::BhuModel`]): the receiver's Gaussian interpolation ([`interp`]) → Swin
 //! backbone ([`swin`]) → MaskDINO pixel decoder ([`pixel_decoder`], [`deform`]) → lift–splat

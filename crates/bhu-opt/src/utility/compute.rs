@@ -4,7 +4,7 @@
 //! them (real packets), the image stages (interpolation → backbone → pixel decoder → lift) run
 //! once on all U·3 images, and every UAV's images are splatted alone into its own BEV features
 //! BEV_{u,κ} `[3, C, H, W]`. An action's fused BEV is Σ_{u selected} BEV_{u,κ_u} (the model's
-//! fusion, eq. `BEV_t = Σ BEV_u`), which runs through the temporal decoder, PowerBEV's
+//! fusion, BEV_t = Σ_u BEV_u), which runs through the temporal decoder, PowerBEV's
 //! post-processing and FIERY's metrics over t0 … t+4. [`uncached_utility`] computes one action the
 //! direct way (for the test that both agree).
 

@@ -206,6 +206,11 @@ pub fn lift_point(
 ///
 /// `k`: intrinsics of the full-resolution image (pixels); `cam_to_bev`: camera (x right, y down,
 /// z forward) → BEV frame; the feature map is `feat_h × feat_w` at `stride` image pixels.
+///
+/// `k` is the matrix 𝕂 = [[f_x, 0, i_c], [0, f_y, j_c], [0, 0, 1]] of eq. `intrinsic`, inverted
+/// here by [`invert3`] (any invertible 3×3, equal to the closed-form 𝕂⁻¹ of eq. `3D ray` for
+/// that shape). Difference: the paper's 𝕂 is that of the feature map; bhu keeps the image's 𝕂
+/// and maps each feature pixel to the centre of its stride × stride block ([`feature_pixel_uv`]).
 #[allow(clippy::too_many_arguments)]
 pub fn lift_plan(
     k: &[[f64; 3]; 3],

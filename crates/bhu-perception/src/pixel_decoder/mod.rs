@@ -239,6 +239,13 @@ impl PixelDecoder {
     ///
     /// # Panics
     /// If the number of maps or their channels differ from the configuration.
+    ///
+    /// Ẑ_u = DeformAttn({Z^(l)}, p) of eq. `deformable attention`: the projected levels (res3 …
+    /// plus the extra levels) are flattened, refined by the [`DeformEncoder`] with one reference
+    /// point per token (its pixel centre) and unflattened into `multi_scale_features`;
+    /// `mask_features` is the dense pixel embedding map Ẑ^e that the lift takes. Differences from
+    /// the paper's single DeformAttn: as in MaskDINO it is a stack of `encoder_layers` layers
+    /// (attention, FFN, LayerNorms), and res2 enters only the mask branch, not the attention.
     pub fn forward(&self, features: Vec<Tensor<4>>) -> PixelDecoderOutput {
         assert_eq!(
             features.len(),

@@ -371,6 +371,10 @@ impl SwinBackbone {
     /// The multi-scale feature maps, one per stage (strides 4, 8, 16, 32 for the usual four
     /// stages and patch size 4), each after its output LayerNorm.
     ///
+    /// The pyramid {Z^(l)} of eq. `multi-scale feature maps`, with d_l = 2^(l+1) and C_l = C·2^(l−1)
+    /// for l = 1 … L. The paper uses Swin-L; here the size is a configuration (`configs/swin-l.toml`
+    /// is the paper's, `configs/nano.toml` a CPU-sized one).
+    ///
     /// # Shapes
     /// - `x`: `[batch, 3, H, W]`
     /// - returns, for stage i: `[batch, C·2^i, ⌈H/2^(i+2)⌉, ⌈W/2^(i+2)⌉]` (exact division when H and
