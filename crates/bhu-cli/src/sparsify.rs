@@ -7,8 +7,8 @@ use bhu_npy::{NpyArray, NpyData};
 use bhu_sparse::cost::paper_bits;
 use bhu_sparse::image::Image;
 use bhu_sparse::importance::ImportanceMap;
-use bhu_sparse::packet::IndexCoding;
-use bhu_sparse::pipeline::{receive, received_image, transmit, SparsifyParams};
+use bhu_sparse::packet::{DecodeLimits, IndexCoding};
+use bhu_sparse::pipeline::{receive, receive_with, received_image, transmit, SparsifyParams};
 use bhu_sparse::recon::{ReconForm, ReconParams};
 use bhu_sparse::score::ScoreKind;
 use clap::{Args, ValueEnum};
@@ -65,6 +65,10 @@ pub struct SparsifyArgs {
     /// Rebuild an image from a packet alone (writes the PNG given by --out).
     #[arg(long)]
     decode: Option<PathBuf>,
+    /// Largest frame (X·Y pixels) a packet given to --decode may declare; the default is just
+    /// above a 1920×1080 image, the format's own ceiling is 2^28.
+    #[arg(long, default_value_t = bhu_sparse::packet::DEFAULT_MAX_DECODE_PIXELS)]
+    max_decode_pixels: u64,
     /// Sweep κ = 0.05…1.0 for every built-in importance map: CSV and PNG of PSNR and packet size.
     #[arg(long)]
     sweep: bool,
@@ -182,8 +186,18 @@ fn coding_name(c: &IndexCoding) -> String {
 fn decode(a: &SparsifyArgs, path: &Path) -> Result<()> {
     let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
     let recon = recon_params(a)?;
-    let (img, packet) =
-        receive(&bytes, &recon).with_context(|| format!("decoding {}", path.display()))?;
+    if a.max_decode_pixels == 0 || a.max_decode_pixels > bhu_sparse::packet::MAX_PIXELS {
+        bail!(
+            "--max-decode-pixels must be in 1..={}, got {}",
+            bhu_sparse::packet::MAX_PIXELS,
+            a.max_decode_pixels
+        );
+    }
+    let limits = DecodeLimits {
+        max_pixels: a.max_decode_pixels,
+    };
+    let (img, packet) = receive_with(&bytes, &recon, &limits)
+        .with_context(|| format!("decoding {}", path.display()))?;
     write_png(&a.out, &img)?;
     let h = &packet.header;
     let out = json!({

@@ -1457,6 +1457,70 @@ fn corrupted_packets_fail_cleanly() {
     assert!(listing(w).is_empty());
 }
 
+/// A well-formed packet declaring a 16384×16384×4 frame with one kept pixel (49 bytes): the
+/// receiver refuses it by its declared size, before allocating the frame (4 GiB of values).
+#[test]
+fn decode_bombs_are_refused_before_allocation() {
+    use bhu_sparse::packet::{encode_packet, IndexCoding, Packet, PacketHeader};
+    let d = tmp();
+    let w = d.path();
+    let bomb = |width: u32, height: u32| {
+        encode_packet(&Packet {
+            header: PacketHeader {
+                uav_id: 0,
+                frame_id: 0,
+                width,
+                height,
+                channels: 4,
+                bits: 8,
+                kappa: 1e-6,
+                count: 1,
+                coding: IndexCoding::DeltaVarint,
+            },
+            indices: vec![0],
+            values: vec![1, 2, 3, 4],
+        })
+        .unwrap()
+    };
+    let big = bomb(16384, 16384);
+    assert_eq!(big.len(), 49);
+    decode_fails(w, &big, "16384×16384×4 in 49 bytes");
+    let path = write(w, "bomb.bin", &big);
+    let png = w.join("never.png");
+    let stderr = fails_creating_nothing(
+        &["sparsify", "--decode", s(&path), "--out", s(&png)],
+        w,
+        &png,
+        &["receiver's limit of 2097152"],
+    );
+    assert!(stderr.contains("268435456 pixels"), "{stderr}");
+    // A limit that is not a size is an argument error.
+    for bad in ["0", "268435457"] {
+        fails_creating_nothing(
+            &[
+                "sparsify",
+                "--decode",
+                s(&path),
+                "--out",
+                s(&png),
+                "--max-decode-pixels",
+                bad,
+            ],
+            w,
+            &png,
+            &["--max-decode-pixels"],
+        );
+    }
+    // One frame just above the default (2049×1024) is refused by name too.
+    let small = write(w, "over.bin", bomb(2049, 1024));
+    fails_creating_nothing(
+        &["sparsify", "--decode", s(&small), "--out", s(&png)],
+        w,
+        &png,
+        &["2098176 pixels"],
+    );
+}
+
 #[test]
 fn decode_bad_arguments() {
     let d = tmp();

@@ -41,8 +41,9 @@
 //!   value q = floor(v·(2^M−1) + 0.5) with v clamped to \[0,1\]; dequantised v̂ = q / (2^M − 1).
 //!   Bit-packed MSB-first, continuous across values, padding zero.
 //!
-//! Decoding validates everything — magic, version, coding, reserved bytes, X·Y ≤ 2^28 (allocation
-//! guard), C, M, κ, n, k, L_i against the coding, bitmap popcount and padding, every index < X·Y,
+//! Decoding validates everything — magic, version, coding, reserved bytes, X·Y ≤ 2^28 and ≤ the
+//! receiver's [`DecodeLimits::max_pixels`] (2^21 by default: the reconstruction allocates X·Y·C
+//! values, so a 57-byte packet must not be able to declare a 16384×16384 frame), C, M, κ, n, k, L_i against the coding, bitmap popcount and padding, every index < X·Y,
 //! minimal varints, exact consumption of the delta streams, value padding, CRC and the exact total
 //! length — and reports any violation as [`SparseError::Packet`]. It never panics, and it allocates
 //! nothing proportional to a size read from the packet before that size has been checked against
@@ -60,8 +61,28 @@ pub const VERSION: u8 = 1;
 pub const HEADER_LEN: usize = 40;
 /// Length of the trailing CRC-32.
 pub const CRC_LEN: usize = 4;
-/// Largest X·Y accepted (allocation guard): 2^28 pixels.
+/// Largest X·Y the format can carry (encoder and decoder): 2^28 pixels.
 pub const MAX_PIXELS: u64 = 1 << 28;
+/// The receiver's default bound on a packet's declared X·Y: 2^21 = 2,097,152 pixels, just above
+/// the largest real image (1920×1080 = 2,073,600; nuScenes' 1600×900 = 1,440,000). The
+/// reconstruction allocates X·Y·C values, so a packet from the air may not declare more.
+pub const DEFAULT_MAX_DECODE_PIXELS: u64 = 1 << 21;
+
+/// What a receiver accepts from an untrusted uplink, checked on the header before anything is
+/// allocated.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct DecodeLimits {
+    /// Largest declared X·Y. Default [`DEFAULT_MAX_DECODE_PIXELS`]; at most [`MAX_PIXELS`].
+    pub max_pixels: u64,
+}
+
+impl Default for DecodeLimits {
+    fn default() -> Self {
+        Self {
+            max_pixels: DEFAULT_MAX_DECODE_PIXELS,
+        }
+    }
+}
 /// Largest Golomb–Rice parameter.
 pub const MAX_RICE_K: u8 = 31;
 
@@ -891,12 +912,18 @@ fn le_u32(b: &[u8], at: usize) -> u32 {
     u32::from_le_bytes([b[at], b[at + 1], b[at + 2], b[at + 3]])
 }
 
-/// Decodes and validates a packet; see the module docs for what is checked.
+/// Decodes and validates a packet under the default [`DecodeLimits`]; see the module docs for
+/// what is checked.
 pub fn decode(bytes: &[u8]) -> Result<Packet, SparseError> {
-    decode_inner(bytes).map_err(SparseError::Packet)
+    decode_with(bytes, &DecodeLimits::default())
 }
 
-fn decode_inner(b: &[u8]) -> Result<Packet, String> {
+/// [`decode`] under explicit receiver limits.
+pub fn decode_with(bytes: &[u8], limits: &DecodeLimits) -> Result<Packet, SparseError> {
+    decode_inner(bytes, limits).map_err(SparseError::Packet)
+}
+
+fn decode_inner(b: &[u8], limits: &DecodeLimits) -> Result<Packet, String> {
     if b.len() < HEADER_LEN + CRC_LEN {
         return Err(format!(
             "{} bytes, shorter than header and CRC ({} bytes)",
@@ -934,6 +961,12 @@ fn decode_inner(b: &[u8]) -> Result<Packet, String> {
         coding,
     };
     let pixels = check_header(&header)?;
+    if pixels > limits.max_pixels {
+        return Err(format!(
+            "frame {}×{} has {pixels} pixels, above the receiver's limit of {} (DecodeLimits::max_pixels)",
+            header.width, header.height, limits.max_pixels
+        ));
+    }
     let n = header.count as u64;
     let index_len = le_u32(b, 36) as u64;
 
@@ -1619,6 +1652,41 @@ mod tests {
         let mut t = bitmap.clone();
         t.push(0);
         expect_err(&t, "implies");
+    }
+
+    #[test]
+    fn the_receiver_refuses_frames_above_its_limit() {
+        // A valid 49-byte packet declaring 16384×16384×4 (one kept pixel): the format allows it,
+        // the default receiver does not, before anything X·Y-sized exists.
+        let packet = |width: u32, height: u32| Packet {
+            header: PacketHeader {
+                uav_id: 0,
+                frame_id: 0,
+                width,
+                height,
+                channels: 4,
+                bits: 8,
+                kappa: 1e-6,
+                count: 1,
+                coding: IndexCoding::DeltaVarint,
+            },
+            indices: vec![0],
+            values: vec![1, 2, 3, 4],
+        };
+        let bomb = encode_packet(&packet(16384, 16384)).unwrap();
+        assert_eq!(bomb.len(), 49);
+        expect_err(&bomb, "receiver's limit of 2097152");
+        let open = DecodeLimits {
+            max_pixels: MAX_PIXELS,
+        };
+        assert_eq!(decode_with(&bomb, &open).unwrap(), packet(16384, 16384));
+        // The largest real frames pass by default; one pixel more than the limit does not.
+        let hd = encode_packet(&packet(1920, 1080)).unwrap();
+        assert_eq!(decode(&hd).unwrap(), packet(1920, 1080));
+        let over = encode_packet(&packet(2049, 1024)).unwrap();
+        expect_err(&over, "2098176 pixels");
+        let tight = DecodeLimits { max_pixels: 1000 };
+        assert!(decode_with(&hd, &tight).is_err());
     }
 
     #[test]

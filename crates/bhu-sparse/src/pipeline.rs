@@ -3,7 +3,7 @@
 
 use crate::image::Image;
 use crate::importance::ImportanceMap;
-use crate::packet::{self, Packet};
+use crate::packet::{self, DecodeLimits, Packet};
 use crate::recon::{ReconParams, Reconstructor};
 use crate::score::{scores_into, ScoreKind};
 use crate::select::select_top_k_into;
@@ -144,9 +144,19 @@ fn fill_received(packet: &Packet, img: &mut Image, mask: &mut Vec<u8>, clear: bo
     }
 }
 
-/// Decodes a packet and reconstructs the full image.
+/// Decodes a packet (default [`DecodeLimits`]) and reconstructs the full image.
 pub fn receive(bytes: &[u8], recon: &ReconParams) -> Result<(Image, Packet), SparseError> {
+    receive_with(bytes, recon, &DecodeLimits::default())
+}
+
+/// [`receive`] under explicit receiver limits.
+pub fn receive_with(
+    bytes: &[u8],
+    recon: &ReconParams,
+    limits: &DecodeLimits,
+) -> Result<(Image, Packet), SparseError> {
     let mut rx = Receiver::new(*recon);
+    rx.limits = *limits;
     let packet = rx.receive(bytes)?.1;
     Ok((rx.image, packet))
 }
@@ -154,6 +164,8 @@ pub fn receive(bytes: &[u8], recon: &ReconParams) -> Result<(Image, Packet), Spa
 /// The ground server's side for one stream of packets: keeps its reconstruction buffers.
 #[derive(Clone, Debug)]
 pub struct Receiver {
+    /// What a packet may declare (default [`DecodeLimits::default`]).
+    pub limits: DecodeLimits,
     recon: Reconstructor,
     sparse: Image,
     mask: Vec<u8>,
@@ -163,6 +175,7 @@ pub struct Receiver {
 impl Receiver {
     pub fn new(params: ReconParams) -> Self {
         Self {
+            limits: DecodeLimits::default(),
             recon: Reconstructor::new(params),
             sparse: Image::zeros(1, 1, 1),
             mask: Vec::new(),
@@ -172,7 +185,7 @@ impl Receiver {
 
     /// Decodes a packet and reconstructs the full image into the receiver's frame buffer.
     pub fn receive(&mut self, bytes: &[u8]) -> Result<(&Image, Packet), SparseError> {
-        let packet = packet::decode(bytes)?;
+        let packet = packet::decode_with(bytes, &self.limits)?;
         fill_received(&packet, &mut self.sparse, &mut self.mask, false);
         self.recon
             .run_into(&self.sparse, &self.mask, &mut self.image)?;
