@@ -25,6 +25,8 @@ use crate::output::{ensure_dir, parse_list, print_json, progress, write_atomic, 
 const CONFIG_FILE: &str = "importance.json";
 /// File of the weights in a run directory.
 const WEIGHTS_FILE: &str = "model.safetensors";
+/// Every file `bhu importance train` writes into its run directory.
+const RUN_FILES: [&str; 4] = [CONFIG_FILE, "steps.csv", WEIGHTS_FILE, "train.json"];
 
 #[derive(Subcommand, Debug)]
 pub enum ImportanceCommand {
@@ -48,7 +50,7 @@ pub struct TrainArgs {
     /// Dataset root (nuScenes format).
     #[arg(long)]
     data: PathBuf,
-    /// Run directory.
+    /// Run directory: new or empty (an existing run is never overwritten).
     #[arg(long)]
     out: PathBuf,
     /// Passes over the training images.
@@ -137,6 +139,25 @@ fn load_all(ds: &Dataset, refs: &[FrameRef], what: &str) -> Result<Vec<Frame>> {
     Ok(out)
 }
 
+/// Refuses an --out that already holds something (as `bhu train` does): a run is never
+/// overwritten.
+fn refuse_non_empty(out: &Path) -> Result<()> {
+    match std::fs::read_dir(out) {
+        Ok(mut entries) => {
+            if entries.next().is_some() {
+                bail!(
+                    "--out {} is not empty: bhu importance train does not overwrite a run; pick \
+                     another --out",
+                    out.display()
+                );
+            }
+            Ok(())
+        }
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(()),
+        Err(e) => Err(e).with_context(|| format!("--out {}", out.display())),
+    }
+}
+
 fn run_train(a: &TrainArgs) -> Result<()> {
     let channels: Vec<usize> = parse_list(&a.channels, "--channels")?;
     let cfg = ImportanceNetConfig::new()
@@ -156,6 +177,7 @@ fn run_train(a: &TrainArgs) -> Result<()> {
     if !(a.lr.is_finite() && a.lr > 0.0) {
         bail!("--lr must be positive, got {}", a.lr);
     }
+    refuse_non_empty(&a.out)?;
     let ds = open(&a.data)?;
     let refs = spread(&frames(&ds, Split::Train), a.max_images);
     if refs.is_empty() {
@@ -174,15 +196,37 @@ fn run_train(a: &TrainArgs) -> Result<()> {
         100.0 * vehicle_frac,
         opts.epochs
     );
+    let created = !a.out.exists();
     ensure_dir(&a.out)?;
-    write_json(&a.out.join(CONFIG_FILE), &serde_json::to_value(&cfg)?)?;
+    let result = train_into(a, &cfg, &opts, &loaded, vehicle_frac);
+    if result.is_err() {
+        // Nothing half-written: --out was empty, so any run file in it is this run's.
+        for f in RUN_FILES {
+            let _ = std::fs::remove_file(a.out.join(f));
+        }
+        if created {
+            let _ = std::fs::remove_dir(&a.out);
+        }
+    }
+    result
+}
+
+/// Trains and writes the run's files into the (empty) --out.
+fn train_into(
+    a: &TrainArgs,
+    cfg: &ImportanceNetConfig,
+    opts: &ImportanceTrainOptions,
+    loaded: &[Frame],
+    vehicle_frac: f64,
+) -> Result<()> {
+    let refs_len = loaded.len();
     let mut csv = String::from("step,epoch,loss,grad_norm\n");
     let bar = progress(
-        (opts.epochs * refs.len().div_ceil(opts.batch_size)) as u64,
+        (opts.epochs * refs_len.div_ceil(opts.batch_size)) as u64,
         "train",
     );
     let t0 = std::time::Instant::now();
-    let net = train(&cfg, &loaded, &opts, &Device::flex(), &mut |s| {
+    let net = train(cfg, loaded, opts, &Device::flex(), &mut |s| {
         let _ = writeln!(csv, "{},{},{},{}", s.step, s.epoch, s.loss, s.grad_norm);
         bar.set_message(format!("epoch {} loss {:.4}", s.epoch + 1, s.loss));
         bar.inc(1);
@@ -198,6 +242,7 @@ fn run_train(a: &TrainArgs) -> Result<()> {
     })?;
     bar.finish_and_clear();
     let seconds = t0.elapsed().as_secs_f64();
+    write_json(&a.out.join(CONFIG_FILE), &serde_json::to_value(cfg)?)?;
     write_atomic(&a.out.join("steps.csv"), csv.as_bytes())?;
     let weights = a.out.join(WEIGHTS_FILE);
     checkpoint::save_safetensors(&net, &weights)?;

@@ -1,6 +1,8 @@
 //! `bhu link …`: the wireless link layer from the command line.
 
-use crate::output::{ensure_dir, parse_list, print_json, progress, write_atomic, write_json};
+use crate::output::{
+    ensure_dir, parse_list, parse_uav_list, print_json, progress, write_atomic, write_json,
+};
 use crate::plot::{cdf_panels, CdfSeries, PALETTE};
 use anyhow::{anyhow, bail, Context, Result};
 use bhu_link::bounds;
@@ -197,7 +199,24 @@ pub fn parse_heff(text: &str) -> Result<CMatrix> {
     Ok(CMatrix::from_rows(rows.len(), n, data))
 }
 
+/// Checks a physical size given on the command line (σ², a bandwidth): finite and > 0.
+fn positive(option: &str, what: &str, v: f64) -> Result<f64> {
+    if !(v.is_finite() && v > 0.0) {
+        bail!("{option} must be a finite {what} > 0, got {v}");
+    }
+    Ok(v)
+}
+
+/// Checks data sizes D_u in bits: each finite and > 0.
+fn check_bits(option: &str, bits: &[f64]) -> Result<()> {
+    if let Some(b) = bits.iter().find(|b| !(b.is_finite() && **b > 0.0)) {
+        bail!("{option}: data sizes must be finite and > 0 bits, got {b}");
+    }
+    Ok(())
+}
+
 fn sinr(a: &SinrArgs) -> Result<()> {
+    positive("--noise-var", "noise variance", a.noise_var)?;
     let text = std::fs::read_to_string(&a.heff)
         .with_context(|| format!("reading {}", a.heff.display()))?;
     let h = parse_heff(&text).with_context(|| format!("in {}", a.heff.display()))?;
@@ -393,7 +412,8 @@ pub struct SearchArgs {
     /// or [uav, subcarrier, rx, tx].
     #[arg(long)]
     channel: PathBuf,
-    /// Noise variance σ² in the file's units; default: the `noise_var` of the JSON beside the file.
+    /// Noise variance σ² in the file's units, > 0; default: the `noise_var` of the JSON beside the
+    /// file. When both are given and differ, --noise-var wins and a note on stderr says so.
     #[arg(long, allow_negative_numbers = true)]
     noise_var: Option<f64>,
     /// What to optimise.
@@ -402,11 +422,14 @@ pub struct SearchArgs {
     /// Selected UAVs, e.g. 0,2,3 (default: all).
     #[arg(long)]
     uavs: Option<String>,
-    /// Data size D_u in bits per selected UAV, e.g. 645120,645120 (for min-max-latency and latencies).
+    /// Data size D_u in bits (> 0) per selected UAV, e.g. 645120,645120 (for min-max-latency and
+    /// latencies).
     #[arg(long)]
     bits: Option<String>,
-    /// Bandwidth B in Hz for throughput and latency (default: from the JSON beside the file, else 1.08e6).
-    #[arg(long)]
+    /// Bandwidth B in Hz (> 0) for throughput and latency (default: the `bandwidth_hz` of the JSON
+    /// beside the file, else 1.08e6). When both are given and differ, --bandwidth-hz wins and a
+    /// note on stderr says so.
+    #[arg(long, allow_negative_numbers = true)]
     bandwidth_hz: Option<f64>,
     /// Frame index for 6-D files.
     #[arg(long, default_value_t = 0)]
@@ -450,16 +473,55 @@ pub fn load_channel(path: &Path, frame: usize) -> Result<(UplinkChannel, usize)>
     Ok((ch, frames))
 }
 
-fn sidecar(path: &Path) -> Option<Value> {
-    let text = std::fs::read_to_string(sidecar_path(path)).ok()?;
-    serde_json::from_str(&text).ok()
+/// The channel file's JSON sidecar: `None` when there is none; an error naming the file when it
+/// exists but cannot be read or is not a JSON object (a malformed sidecar is never ignored).
+fn sidecar(channel: &Path) -> Result<Option<Value>> {
+    let path = sidecar_path(channel);
+    let text = match std::fs::read_to_string(&path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => {
+            return Err(e)
+                .with_context(|| format!("reading the channel's sidecar {}", path.display()))
+        }
+    };
+    let meta: Value = serde_json::from_str(&text)
+        .with_context(|| format!("the channel's sidecar {} is malformed", path.display()))?;
+    if !meta.is_object() {
+        bail!(
+            "the channel's sidecar {} is malformed: expected a JSON object, got {}",
+            path.display(),
+            meta
+        );
+    }
+    Ok(Some(meta))
 }
 
-/// σ² from the channel file's JSON sidecar.
+/// A positive physical value `key` of a sidecar: `None` when the key is absent, an error naming
+/// the file and the key when it is not a finite number > 0.
+fn sidecar_positive(meta: &Value, key: &str, what: &str, channel: &Path) -> Result<Option<f64>> {
+    let v = match meta.get(key) {
+        None => return Ok(None),
+        Some(v) => v,
+    };
+    let x = v.as_f64().ok_or_else(|| {
+        anyhow!(
+            "the channel's sidecar {}: {key} must be a number, got {v}",
+            sidecar_path(channel).display()
+        )
+    })?;
+    positive(key, what, x)
+        .map(Some)
+        .with_context(|| format!("the channel's sidecar {}", sidecar_path(channel).display()))
+}
+
+/// σ² from the channel file's JSON sidecar (checked: finite and > 0; a malformed sidecar is an
+/// error naming it).
 pub fn sidecar_noise_var(channel: &Path) -> Result<f64> {
-    sidecar(channel)
-        .as_ref()
-        .and_then(|m| m["noise_var"].as_f64())
+    sidecar(channel)?
+        .map(|m| sidecar_positive(&m, "noise_var", "noise variance", channel))
+        .transpose()?
+        .flatten()
         .ok_or_else(|| {
             anyhow!(
                 "no {} with a noise_var beside the channel",
@@ -468,26 +530,71 @@ pub fn sidecar_noise_var(channel: &Path) -> Result<f64> {
         })
 }
 
+/// An option that overrides a sidecar value: the option if given (with a note on stderr when
+/// the sidecar says otherwise), else the sidecar's value.
+fn option_over_sidecar(
+    option: &str,
+    given: Option<f64>,
+    from_sidecar: Option<f64>,
+    key: &str,
+    channel: &Path,
+) -> Option<f64> {
+    if let (Some(g), Some(f)) = (given, from_sidecar) {
+        if (g - f).abs() > 1e-12 * g.abs().max(f.abs()) {
+            eprintln!(
+                "note: {option} {g:e} overrides {key} = {f:e} of {}",
+                sidecar_path(channel).display()
+            );
+        }
+    }
+    given.or(from_sidecar)
+}
+
 fn search(a: &SearchArgs) -> Result<()> {
-    let (ch, _) = load_channel(&a.channel, a.frame)?;
-    let meta = sidecar(&a.channel);
-    let noise_var = match a.noise_var {
-        Some(x) => x,
-        None => sidecar_noise_var(&a.channel).context("--noise-var is required")?,
-    };
-    let bandwidth_hz = a
-        .bandwidth_hz
-        .or_else(|| meta.as_ref().and_then(|m| m["bandwidth_hz"].as_f64()))
-        .unwrap_or(1.08e6);
-    let uavs: Vec<usize> = match &a.uavs {
-        Some(s) => parse_list(s, "--uavs")?,
-        None => (0..ch.uavs).collect(),
-    };
+    // Options first, then the files: every bad value is named before any work.
+    if let Some(x) = a.noise_var {
+        positive("--noise-var", "noise variance", x)?;
+    }
+    if let Some(b) = a.bandwidth_hz {
+        positive("--bandwidth-hz", "bandwidth in Hz", b)?;
+    }
     let bits: Option<Vec<f64>> = a
         .bits
         .as_deref()
         .map(|s| parse_list(s, "--bits"))
         .transpose()?;
+    if let Some(b) = &bits {
+        check_bits("--bits", b)?;
+    }
+    let (ch, _) = load_channel(&a.channel, a.frame)?;
+    let meta = sidecar(&a.channel)?;
+    let (side_nv, side_bw) = match &meta {
+        Some(m) => (
+            sidecar_positive(m, "noise_var", "noise variance", &a.channel)?,
+            sidecar_positive(m, "bandwidth_hz", "bandwidth in Hz", &a.channel)?,
+        ),
+        None => (None, None),
+    };
+    let noise_var =
+        option_over_sidecar("--noise-var", a.noise_var, side_nv, "noise_var", &a.channel)
+            .ok_or_else(|| {
+                anyhow!(
+                    "--noise-var is required: no {} with a noise_var beside the channel",
+                    sidecar_path(&a.channel).display()
+                )
+            })?;
+    let bandwidth_hz = option_over_sidecar(
+        "--bandwidth-hz",
+        a.bandwidth_hz,
+        side_bw,
+        "bandwidth_hz",
+        &a.channel,
+    )
+    .unwrap_or(1.08e6);
+    let uavs: Vec<usize> = match &a.uavs {
+        Some(s) => parse_uav_list(s, "--uavs")?,
+        None => (0..ch.uavs).collect(),
+    };
     if let Some(b) = &bits {
         if b.len() != uavs.len() {
             bail!(
@@ -604,8 +711,9 @@ pub struct SimulateArgs {
     /// Objective of the joint exhaustive search policy.
     #[arg(long, value_enum, default_value_t = ObjectiveName::SumRate)]
     pub objective: ObjectiveName,
-    /// Data size per UAV in bits (for latencies and min-max-latency). Default: 480×224×3×8 × κ=0.25.
-    #[arg(long, default_value_t = DEFAULT_BITS_PER_UAV)]
+    /// Data size per UAV in bits, > 0 (for latencies and min-max-latency). Default:
+    /// 480×224×3×8 × κ=0.25.
+    #[arg(long, default_value_t = DEFAULT_BITS_PER_UAV, allow_negative_numbers = true)]
     pub bits: f64,
     /// OFDM symbols (from the first) whose channel the precoder search sees (CSI at the slot start);
     /// rates are always averaged over every symbol.
@@ -652,9 +760,7 @@ pub fn simulate(a: &SimulateArgs) -> Result<SimulationSummary> {
     if a.frames == 0 {
         bail!("--frames must be ≥ 1");
     }
-    if !(a.bits.is_finite() && a.bits >= 0.0) {
-        bail!("--bits must be a finite size ≥ 0, got {}", a.bits);
-    }
+    check_bits("--bits", &[a.bits])?;
     if a.search_symbols == 0 {
         bail!("--search-symbols must be ≥ 1");
     }

@@ -16,7 +16,8 @@ use std::path::{Path, PathBuf};
 /// Scores are fractions in [0, 1] (FIERY prints ×100).
 #[derive(Args, Debug)]
 pub struct MetricsArgs {
-    /// Predicted instance ids: .npy, int32 / int64 / uint8, shape [sequence, frame, H, W], 0 = background.
+    /// Predicted instance ids: .npy, int32 / int64 / uint8, shape [sequence, frame, H, W] (every
+    /// axis ≥ 1), 0 = background.
     #[arg(long)]
     pred: PathBuf,
     /// Ground-truth instance ids, same dtype rules and shape as --pred.
@@ -59,6 +60,13 @@ fn load(path: &Path, flag: &str) -> Result<([usize; 4], Ids)> {
             arr.shape
         )
     })?;
+    if shape.contains(&0) {
+        bail!(
+            "{flag} {}: shape {shape:?} is empty (no frames or no pixels); every axis of \
+             [sequence, frame, H, W] must be ≥ 1",
+            path.display()
+        );
+    }
     let ids = match arr.data {
         NpyData::I32(v) => Ids::I32(v),
         NpyData::I64(v) => Ids::I64(v),

@@ -144,8 +144,9 @@ pub fn parse_resolution(text: &str) -> Result<(u32, u32)> {
             .parse()
             .with_context(|| format!("--resolution {text:?}: bad height"))?,
     );
-    if !(16..=8192).contains(&w) || !(16..=8192).contains(&h) {
-        bail!("--resolution {text:?}: width and height must be in 16…8192");
+    let max = bhu_scene::nuscenes::MAX_IMAGE_SIDE;
+    if !(16..=max).contains(&w) || !(16..=max).contains(&h) {
+        bail!("--resolution {text:?}: width and height must be in 16…{max}");
     }
     Ok((w, h))
 }

@@ -8,14 +8,14 @@ use image::RgbImage;
 use plotters::style::{RGBColor, BLUE, RED};
 
 use bhu_perception::config::PerceptionConfig;
-use bhu_perception::data::{parse_uavs, UplinkConfig};
+use bhu_perception::data::UplinkConfig;
 use bhu_perception::eval::{evaluate, EvalOptions, EvalReport, SequencePrediction};
 use bhu_perception::model::BhuModel;
 use bhu_perception::train::{train, EpochRow, StepReport, TrainObserver, TrainOptions};
 use bhu_perception::{checkpoint, Device};
 use bhu_scene::nuscenes::Dataset;
 
-use crate::output::{ensure_dir, print_json, progress, write_json};
+use crate::output::{ensure_dir, parse_uav_list, print_json, progress, write_json};
 use crate::plot::{line_panels, LineSeries2};
 
 /// Arguments of `bhu train`.
@@ -320,34 +320,57 @@ pub fn load_perception(
     range: Option<&str>,
     device: &Device,
 ) -> Result<(PerceptionConfig, BhuModel, PathBuf)> {
+    if !checkpoint.exists() {
+        bail!(
+            "--checkpoint {}: no such file or directory (give a `bhu train` run directory, with \
+             its config.toml and model.safetensors, or its model.safetensors)",
+            checkpoint.display()
+        );
+    }
     let weights = if checkpoint.is_dir() {
         checkpoint.join("model.safetensors")
     } else {
         checkpoint.to_path_buf()
     };
-    let config_path = match config {
-        Some(p) => p.to_path_buf(),
-        None => weights
-            .parent()
-            .map(|d| d.join("config.toml"))
-            .ok_or_else(|| anyhow!("{}: no parent directory", weights.display()))?,
+    let mut cfg = match config {
+        Some(p) => PerceptionConfig::from_file(p)
+            .with_context(|| format!("reading --config {}", p.display()))?,
+        None => {
+            let own = weights
+                .parent()
+                .map(|d| d.join("config.toml"))
+                .ok_or_else(|| anyhow!("{}: no parent directory", weights.display()))?;
+            PerceptionConfig::from_file(&own).with_context(|| {
+                format!(
+                    "reading the model configuration of --checkpoint {} (give --config if {} \
+                     is not a run's)",
+                    checkpoint.display(),
+                    own.display()
+                )
+            })?
+        }
     };
-    let mut cfg = PerceptionConfig::from_file(&config_path).with_context(|| {
-        format!(
-            "reading the model configuration (give --config if {} is not a run's)",
-            config_path.display()
-        )
-    })?;
     if let Some(r) = range {
         cfg.range = r.to_string();
         cfg.grid()?;
     }
     let mut model = cfg.init(device)?;
-    checkpoint::load_safetensors(&mut model, &weights)?;
+    checkpoint::load_safetensors(&mut model, &weights).with_context(|| {
+        format!(
+            "loading the weights of --checkpoint {}",
+            checkpoint.display()
+        )
+    })?;
     Ok((cfg, model, weights))
 }
 
 pub fn run_eval(a: &EvalArgs) -> Result<()> {
+    // Options first: a bad list is named before the model is loaded.
+    let given_uavs = a
+        .uavs
+        .as_deref()
+        .map(|s| parse_uav_list(s, "--uavs"))
+        .transpose()?;
     let device = device_of(&a.device)?;
     let (cfg, model, _) = load_perception(
         &a.checkpoint,
@@ -370,10 +393,7 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
     uplink
         .validate()
         .map_err(|e| anyhow!("--kappa / --score: {e}"))?;
-    let uavs = match &a.uavs {
-        Some(s) => parse_uavs(s).map_err(|e| anyhow!("--uavs: {e}"))?,
-        None => cfg.train.uavs.clone(),
-    };
+    let uavs = given_uavs.unwrap_or_else(|| cfg.train.uavs.clone());
     let dataset =
         Dataset::open(&a.data).with_context(|| format!("opening {}", a.data.display()))?;
     let bar = progress(0, "eval");

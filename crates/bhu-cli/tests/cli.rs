@@ -8,7 +8,8 @@ use std::path::{Path, PathBuf};
 
 mod common;
 use common::{
-    assert_close, f64_of, fails, listing, npy_bytes, ok, ok_json, parse_npy_header, tmp, write,
+    assert_close, bhu, f64_of, fails, listing, npy_bytes, ok, ok_json, parse_npy_header, text, tmp,
+    write,
 };
 
 // ------------------------------------------------------------------------------------------ helpers
@@ -1171,7 +1172,8 @@ fn search_bad_inputs_leave_nothing() {
     fortran[pos..pos + 5].copy_from_slice(b"True ");
     write(p, "fortran.npy", fortran);
     file("fortran.npy", &[], &["fortran"]);
-    // A broken sidecar is ignored in favour of an explicit σ², and reported when σ² is missing.
+    // A broken sidecar is reported as malformed, with or without an explicit σ² (see
+    // malformed_sidecar_is_named_and_overrides_are_noted).
     write(p, "ok4.json", "{not json");
     fails_leaving_nothing(
         &[
@@ -1183,20 +1185,7 @@ fn search_bad_inputs_leave_nothing() {
             "sum-rate",
         ],
         p,
-        &["--noise-var is required"],
-    );
-    ok(
-        &[
-            "link",
-            "search",
-            "--channel",
-            "ok4.npy",
-            "--objective",
-            "sum-rate",
-            "--noise-var",
-            "1",
-        ],
-        p,
+        &["ok4.json", "malformed"],
     );
     write(p, "ok4.json", "{\"noise_var\": -3}");
     fails_leaving_nothing(
@@ -1211,6 +1200,247 @@ fn search_bad_inputs_leave_nothing() {
         p,
         &["noise variance"],
     );
+}
+
+#[test]
+fn link_physical_options_are_checked() {
+    let d = tmp();
+    let p = d.path();
+    small_channel(p);
+    let search = |extra: &[&str], words: &[&str]| {
+        let mut args = vec![
+            "link",
+            "search",
+            "--channel",
+            "ch.npy",
+            "--objective",
+            "sum-rate",
+        ];
+        args.extend_from_slice(extra);
+        fails_leaving_nothing(&args, p, words)
+    };
+    // Every bandwidth, for every objective: finite and > 0.
+    for bw in ["-5", "0", "NaN", "inf", "-inf"] {
+        search(
+            &[&format!("--bandwidth-hz={bw}")],
+            &["--bandwidth-hz", "bandwidth", "> 0"],
+        );
+    }
+    search(&["--bandwidth-hz", "-5"], &["--bandwidth-hz", "> 0"]);
+    for nv in ["NaN", "inf"] {
+        search(
+            &[&format!("--noise-var={nv}")],
+            &["--noise-var", "noise variance"],
+        );
+    }
+    // Data sizes: finite and > 0 bits, also outside min-max-latency (they give the latencies).
+    for bits in ["0,1", "1,NaN", "inf,1", "-1,1"] {
+        search(&["--uavs", "0,1", &format!("--bits={bits}")], &["--bits"]);
+    }
+    // A sidecar's bandwidth is checked like the option.
+    let meta: Value = serde_json::from_slice(&std::fs::read(p.join("ch.json")).unwrap()).unwrap();
+    let mut bad = meta.clone();
+    bad["bandwidth_hz"] = Value::from(-5.0);
+    write(p, "ch.json", serde_json::to_vec(&bad).unwrap());
+    search(&[], &["ch.json", "bandwidth_hz", "> 0"]);
+    write(p, "ch.json", serde_json::to_vec(&meta).unwrap());
+    // simulate's data size.
+    write(p, "two.toml", SMALL_TWO_UAVS);
+    for bits in ["0", "NaN", "inf"] {
+        fails_leaving_nothing(
+            &[
+                "link",
+                "simulate",
+                "--config",
+                "two.toml",
+                &format!("--bits={bits}"),
+                "--out",
+                "sim",
+            ],
+            p,
+            &["--bits", "> 0"],
+        );
+    }
+    // Config positions and angles must be finite (TOML can write nan and inf).
+    write(p, "nanbs.toml", "bs_position_m = [nan, 0.0, 25.0]\n");
+    fails_leaving_nothing(
+        &[
+            "link",
+            "channel",
+            "--config",
+            "nanbs.toml",
+            "--out",
+            "c.npy",
+        ],
+        p,
+        &["bs_position_m", "finite"],
+    );
+    write(
+        p,
+        "nanor.toml",
+        "[bs_orientation]\nbearing_rad = inf\ndowntilt_rad = 0.0\nslant_rad = 0.0\n",
+    );
+    fails_leaving_nothing(
+        &[
+            "link",
+            "channel",
+            "--config",
+            "nanor.toml",
+            "--out",
+            "c.npy",
+        ],
+        p,
+        &["bs_orientation", "finite"],
+    );
+}
+
+#[test]
+fn malformed_sidecar_is_named_and_overrides_are_noted() {
+    let d = tmp();
+    let p = d.path();
+    let vals = pseudo_random(2 * 3 * 2 * 4, 4);
+    write_c16(p, "h.npy", &[2, 3, 2, 4], &vals);
+    let args = |extra: &[&'static str]| -> Vec<&'static str> {
+        let mut a = vec![
+            "link",
+            "search",
+            "--channel",
+            "h.npy",
+            "--objective",
+            "sum-rate",
+        ];
+        a.extend_from_slice(extra);
+        a
+    };
+    // Malformed JSON and a JSON that is not an object: named, with the parse error, whether or
+    // not --noise-var is given.
+    for (body, words) in [
+        ("{\"noise_var\": 0.5,", &["h.json", "malformed", "EOF"][..]),
+        ("[0.5]", &["h.json", "malformed", "object"][..]),
+        (
+            "{\"noise_var\": \"x\"}",
+            &["h.json", "noise_var", "number"][..],
+        ),
+    ] {
+        write(p, "h.json", body);
+        fails_leaving_nothing(&args(&[]), p, words);
+        fails_leaving_nothing(&args(&["--noise-var", "1"]), p, words);
+    }
+    // No sidecar: --noise-var is required and the message names the file looked for.
+    std::fs::remove_file(p.join("h.json")).unwrap();
+    fails_leaving_nothing(&args(&[]), p, &["--noise-var is required", "h.json"]);
+    // Sidecar and --noise-var disagree: the option wins, documented in --help, and stderr says so.
+    write(p, "h.json", "{\"noise_var\": 0.5, \"bandwidth_hz\": 2e5}");
+    let run = |extra: &[&'static str]| {
+        let out = bhu(&args(extra), p);
+        assert!(out.status.success(), "{}", text(&out.stderr));
+        let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+        (v, text(&out.stderr))
+    };
+    let (v, err) = run(&["--json"]);
+    assert_eq!(f64_of(&v["noise_var"]), 0.5);
+    assert_eq!(f64_of(&v["bandwidth_hz"]), 2e5);
+    assert!(!err.contains("overrides"), "{err}");
+    let (v, err) = run(&["--json", "--noise-var", "1", "--bandwidth-hz", "1e5"]);
+    assert_eq!(f64_of(&v["noise_var"]), 1.0);
+    assert_eq!(f64_of(&v["bandwidth_hz"]), 1e5);
+    for w in ["--noise-var", "--bandwidth-hz", "overrides", "h.json"] {
+        assert!(err.contains(w), "stderr lacks {w}: {err}");
+    }
+    // The same value is no disagreement.
+    let (_, err) = run(&["--json", "--noise-var", "0.5"]);
+    assert!(!err.contains("overrides"), "{err}");
+    let help = ok(&["link", "search", "--help"], p);
+    assert!(help.contains("--noise-var wins"), "{help}");
+}
+
+#[test]
+fn list_options_reject_empty_items_duplicates_and_non_finite_numbers() {
+    let d = tmp();
+    let p = d.path();
+    small_channel(p);
+    let search = |extra: &[&str], words: &[&str]| {
+        let mut args = vec![
+            "link",
+            "search",
+            "--channel",
+            "ch.npy",
+            "--objective",
+            "sum-rate",
+        ];
+        args.extend_from_slice(extra);
+        fails_leaving_nothing(&args, p, words)
+    };
+    for uavs in ["0,,1", "0,1,", ",0", "0, ,1"] {
+        search(&["--uavs", uavs], &["--uavs", "empty"]);
+    }
+    search(&["--uavs", "0,1,0"], &["--uavs", "UAV 0 twice"]);
+    search(
+        &["--uavs", "0,1", "--bits", "1,,2"],
+        &["--bits", "item 2 is empty"],
+    );
+    search(
+        &["--uavs", "0", "--bits", "NaN"],
+        &["--bits", "not a finite number"],
+    );
+    // The same helper parses every list option of the CLI, before any file is read.
+    let d1 = p.join("no-data");
+    let dd = d1.to_str().unwrap();
+    fails_leaving_nothing(
+        &[
+            "importance",
+            "eval",
+            "--checkpoint",
+            "no-run",
+            "--data",
+            dd,
+            "--kappas=0.1,,0.2",
+        ],
+        p,
+        &["--kappas", "empty"],
+    );
+    fails_leaving_nothing(
+        &[
+            "importance",
+            "eval",
+            "--checkpoint",
+            "no-run",
+            "--data",
+            dd,
+            "--kappas=0.1,NaN",
+        ],
+        p,
+        &["--kappas", "not a finite number"],
+    );
+    fails_leaving_nothing(
+        &[
+            "importance",
+            "train",
+            "--data",
+            dd,
+            "--out",
+            "run",
+            "--channels",
+            "4,,8",
+        ],
+        p,
+        &["--channels", "empty"],
+    );
+    for (uavs, words) in [("0,,1", "empty"), ("1,1", "UAV 1 twice")] {
+        fails_leaving_nothing(
+            &[
+                "eval",
+                "--checkpoint",
+                "no-run",
+                "--data",
+                dd,
+                "--uavs",
+                uavs,
+            ],
+            p,
+            &["--uavs", words],
+        );
+    }
 }
 
 // --------------------------------------------------------------------------------------- simulate

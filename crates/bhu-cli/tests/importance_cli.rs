@@ -305,3 +305,44 @@ fn clean_failures() {
         &["split"],
     );
 }
+
+#[test]
+fn train_refuses_a_non_empty_out() {
+    let dir = tmp();
+    let data = dir.path().join("data");
+    bhu_scene::nuscenes::fixture::write_tiny_dataset(&data).unwrap();
+    let run = dir.path().join("run");
+    std::fs::create_dir(&run).unwrap();
+    std::fs::write(run.join("notes.txt"), "an earlier run's files").unwrap();
+    let (d, r) = (data.to_str().unwrap(), run.to_str().unwrap());
+    fails(
+        &[
+            "importance",
+            "train",
+            "--data",
+            d,
+            "--out",
+            r,
+            "--epochs",
+            "1",
+            "--max-images",
+            "2",
+            "--batch-size",
+            "2",
+            "--channels",
+            "4",
+        ],
+        dir.path(),
+        &["--out", "run", "not empty", "another --out"],
+    );
+    let mut left: Vec<_> = std::fs::read_dir(&run)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    left.sort();
+    assert_eq!(left, vec!["notes.txt"], "the existing --out was modified");
+    assert_eq!(
+        std::fs::read_to_string(run.join("notes.txt")).unwrap(),
+        "an earlier run's files"
+    );
+}

@@ -140,12 +140,35 @@ fn empty_sets_score_zero() {
     for k in ["iou", "pq", "sq", "rq"] {
         assert_eq!(f64_of(&out[k]), 0.0, "{k}");
     }
-    let e = write(dir.path(), "e.npy", npy_bytes("<i4", &[0, 3, 4, 4], &[]));
-    let out = ok_json(
-        &["metrics", "--pred", s(&e), "--gt", s(&e), "--json"],
+}
+
+#[test]
+fn empty_arrays_are_refused() {
+    // No sequence, no frame or no pixel: nothing was measured, so no score (not IoU 0).
+    let dir = tmp();
+    let good = write(
         dir.path(),
+        "good.npy",
+        npy_bytes("<i4", &[1, 1, 2, 2], &i32_body(&[0, 1, 1, 0])),
     );
-    assert_eq!(out["tp"].as_u64(), Some(0));
+    for (name, shape) in [
+        ("seq0.npy", [0, 3, 4, 4]),
+        ("frames0.npy", [1, 0, 4, 4]),
+        ("rows0.npy", [1, 3, 0, 4]),
+        ("cols0.npy", [1, 3, 4, 0]),
+    ] {
+        let e = write(dir.path(), name, npy_bytes("<i4", &shape, &[]));
+        fails(
+            &["metrics", "--pred", s(&e), "--gt", s(&e), "--json"],
+            dir.path(),
+            &["--pred", name, "empty", "≥ 1"],
+        );
+        fails(
+            &["metrics", "--pred", s(&good), "--gt", s(&e)],
+            dir.path(),
+            &["--gt", name, "empty"],
+        );
+    }
 }
 
 #[test]

@@ -1138,6 +1138,73 @@ fn dangling_instance_token_is_named() {
     all_commands_fail(&copy, dir.path(), &["deadbeef", "instance"]);
 }
 
+#[test]
+fn implausible_values_are_named_with_table_token_and_field() {
+    let dir = tmp();
+    let copy = copy_of_dataset(dir.path());
+    // Each case corrupts one field of one record, checks every command refuses the dataset
+    // naming the table, the token and the field, then restores the table.
+    let case = |name: &str, row: usize, field: &str, value: Value, words: &[&str]| {
+        let original = table(&copy, name);
+        let mut rows = original.clone();
+        rows[row][field] = value;
+        let token = str_of(&rows[row], "token").to_string();
+        write_table(&copy, name, &rows);
+        let mut all = vec![name, token.as_str(), field];
+        all.extend_from_slice(words);
+        all_commands_fail(&copy, dir.path(), &all);
+        write_table(&copy, name, &original);
+    };
+    let zero_quat = Value::from(vec![0.0, 0.0, 0.0, 0.0]);
+    case(
+        "sample_annotation",
+        3,
+        "rotation",
+        zero_quat.clone(),
+        &["quaternion"],
+    );
+    case(
+        "ego_pose",
+        0,
+        "rotation",
+        zero_quat.clone(),
+        &["non-zero quaternion"],
+    );
+    case(
+        "calibrated_sensor",
+        1,
+        "rotation",
+        zero_quat,
+        &["quaternion"],
+    );
+    case(
+        "sample_annotation",
+        2,
+        "size",
+        Value::from(vec![1.8, -4.5, 1.5]),
+        &["> 0"],
+    );
+    case(
+        "sample_annotation",
+        2,
+        "size",
+        Value::from(vec![0.0, 4.5, 1.5]),
+        &["> 0"],
+    );
+    // A camera key frame declaring an image far beyond any camera (the limit is 8192 per side).
+    let sd = table(&copy, "sample_data");
+    let cam = sd
+        .iter()
+        .position(|r| r["is_key_frame"] == true && r["width"].as_u64().is_some_and(|w| w > 0))
+        .expect("a camera sample_data");
+    for field in ["width", "height"] {
+        case("sample_data", cam, field, Value::from(100_000), &["8192"]);
+    }
+    case("sample_data", cam, "width", Value::from(0), &["at least 1"]);
+    // The unchanged copy opens again.
+    ok(&["scene", "info", s(&copy), "--json"], dir.path());
+}
+
 /// Removes the key-frame sample_data of `channel` for `sample`; with `relink`, the neighbours'
 /// prev / next are joined around it (a clean dataset that lacks one camera). Returns the removed
 /// sample_data tokens.

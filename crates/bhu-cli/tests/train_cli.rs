@@ -254,3 +254,43 @@ fn bad_configs_are_clean_errors() {
         &["no-such-dir"],
     );
 }
+
+#[test]
+fn eval_names_a_missing_checkpoint() {
+    let dir = tmp();
+    let data = dir.path().join("data");
+    bhu_scene::nuscenes::fixture::write_tiny_dataset(&data).unwrap();
+    let d = data.to_str().unwrap();
+    // A relative path that is neither a run directory nor a weights file.
+    fails(
+        &["eval", "--checkpoint", "nope", "--data", d],
+        dir.path(),
+        &["--checkpoint nope", "no such file or directory"],
+    );
+    let missing = dir.path().join("runs").join("gone.safetensors");
+    fails(
+        &[
+            "eval",
+            "--checkpoint",
+            missing.to_str().unwrap(),
+            "--data",
+            d,
+        ],
+        dir.path(),
+        &["gone.safetensors"],
+    );
+    // A directory without config.toml: the message names the checkpoint given.
+    let empty_run = dir.path().join("empty-run");
+    std::fs::create_dir(&empty_run).unwrap();
+    fails(
+        &[
+            "eval",
+            "--checkpoint",
+            empty_run.to_str().unwrap(),
+            "--data",
+            d,
+        ],
+        dir.path(),
+        &["--checkpoint", "empty-run", "config.toml"],
+    );
+}

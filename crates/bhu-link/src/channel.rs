@@ -229,6 +229,20 @@ impl LinkConfig {
                 self.uav_positions_m.len()
             ));
         }
+        if self.bs_position_m.iter().any(|v| !v.is_finite()) {
+            return bad(format!(
+                "bs_position_m must be finite, got {:?}",
+                self.bs_position_m
+            ));
+        }
+        if let Some(o) = &self.bs_orientation {
+            if ![o.bearing_rad, o.downtilt_rad, o.slant_rad]
+                .iter()
+                .all(|v| v.is_finite())
+            {
+                return bad(format!("bs_orientation angles must be finite, got {o:?}"));
+            }
+        }
         self.bs_array.validate()?;
         self.uav_array.validate()?;
         for (u, p) in self.uav_positions_m.iter().enumerate() {

@@ -80,6 +80,12 @@ pub const LIDAR_CHANNEL: &str = "LIDAR_TOP";
 /// Name of the split file at the dataset root.
 pub const SPLITS_FILE: &str = "splits.json";
 
+/// Largest image width or height, pixels, that the reader accepts in `sample_data` (and the
+/// writer writes): 8192, the DCI 8K width, above every camera in nuScenes (1600×900),
+/// Air-Co-Pred (1600×900) and bhu's own renders (at most 8192 per side). A larger declared size
+/// is a corrupt record, refused before any image-sized allocation.
+pub const MAX_IMAGE_SIDE: u32 = 8192;
+
 /// Errors of the nuScenes writer, reader and loaders. Every message names the file, table, token,
 /// sample or channel at fault.
 #[derive(Debug, thiserror::Error)]

@@ -13,7 +13,12 @@
 //! - every sample has exactly one key-frame sample_data of each camera channel of the dataset and
 //!   of `LIDAR_TOP` ([`DatasetError::MissingChannel`]); sweeps (`is_key_frame` false) are skipped;
 //! - every camera's `camera_intrinsic` is a pinhole matrix, and every log is listed by a map
-//!   (the devkit's `log_to_map`) ([`DatasetError::InvalidRecord`]).
+//!   (the devkit's `log_to_map`) ([`DatasetError::InvalidRecord`]);
+//! - every value is usable ([`DatasetError::InvalidRecord`] names the table, the token and the
+//!   field): the `rotation` of `calibrated_sensor`, `ego_pose` and `sample_annotation` is a
+//!   finite, non-zero quaternion, their `translation` is finite, a box `size` is finite and
+//!   positive on every axis, a `sample_data` `width` / `height` is at most
+//!   [`MAX_IMAGE_SIDE`](super::MAX_IMAGE_SIDE), and a camera key frame's is at least 1.
 //!
 //! Scenes are kept in name order (byte order of the names, `scene-0001` < `scene-0002`), samples in
 //! chain (time) order.
@@ -24,7 +29,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use super::tables::{json_error, *};
-use super::{natural_cmp, DatasetError, LIDAR_CHANNEL, SPLITS_FILE};
+use super::{natural_cmp, DatasetError, LIDAR_CHANNEL, MAX_IMAGE_SIDE, SPLITS_FILE};
 use crate::geometry::{quat_yaw, Intrinsics, Mat3, Pose};
 
 /// One scene, samples in time order.
@@ -612,6 +617,7 @@ fn build(t: &Tables) -> Result<Built, DatasetError> {
     let i_sd = index("sample_data", &t.sample_data, |r| &r.token)?;
     let i_ann = index("sample_annotation", &t.sample_annotation, |r| &r.token)?;
     index("map", &t.map, |r| &r.token)?;
+    check_values(t)?;
 
     // Foreign keys.
     for r in &t.scene {
@@ -852,6 +858,17 @@ fn build(t: &Tables) -> Result<Built, DatasetError> {
             let mut cameras = Vec::with_capacity(camera_channels.len());
             for ch in &camera_channels {
                 let sd = need(ch)?;
+                if sd.width == 0 || sd.height == 0 {
+                    return Err(DatasetError::InvalidRecord {
+                        table: "sample_data".into(),
+                        token: sd.token.clone(),
+                        reason: format!(
+                            "camera {ch} key frame: width × height {} × {} must be at least 1 × 1 \
+                             pixels",
+                            sd.width, sd.height
+                        ),
+                    });
+                }
                 let cs = &t.calibrated_sensor[i_cs[sd.calibrated_sensor_token.as_str()]];
                 let intrinsics = intrinsics_of(cs)?;
                 cameras.push(CameraView {
@@ -921,6 +938,72 @@ fn build(t: &Tables) -> Result<Built, DatasetError> {
         scenes,
         samples,
     })
+}
+
+/// Checks the numeric fields of every record (see the module documentation): quaternions, box
+/// sizes, translations and image sizes.
+fn check_values(t: &Tables) -> Result<(), DatasetError> {
+    let bad = |table: &str, token: &str, reason: String| DatasetError::InvalidRecord {
+        table: table.into(),
+        token: token.into(),
+        reason,
+    };
+    let quat = |table: &str, token: &str, q: &[f64; 4]| {
+        let n2: f64 = q.iter().map(|x| x * x).sum();
+        if q.iter().all(|x| x.is_finite()) && n2 > 1e-18 {
+            Ok(())
+        } else {
+            Err(bad(
+                table,
+                token,
+                format!("rotation {q:?} must be a finite, non-zero quaternion [w, x, y, z]"),
+            ))
+        }
+    };
+    let finite = |table: &str, token: &str, field: &str, v: &[f64]| {
+        if v.iter().all(|x| x.is_finite()) {
+            Ok(())
+        } else {
+            Err(bad(table, token, format!("{field} {v:?} must be finite")))
+        }
+    };
+    for r in &t.calibrated_sensor {
+        quat("calibrated_sensor", &r.token, &r.rotation)?;
+        finite("calibrated_sensor", &r.token, "translation", &r.translation)?;
+    }
+    for r in &t.ego_pose {
+        quat("ego_pose", &r.token, &r.rotation)?;
+        finite("ego_pose", &r.token, "translation", &r.translation)?;
+    }
+    for r in &t.sample_annotation {
+        quat("sample_annotation", &r.token, &r.rotation)?;
+        finite("sample_annotation", &r.token, "translation", &r.translation)?;
+        if !r.size.iter().all(|x| x.is_finite() && *x > 0.0) {
+            return Err(bad(
+                "sample_annotation",
+                &r.token,
+                format!(
+                    "size {:?} must be finite and > 0 m on every axis ([width, length, height])",
+                    r.size
+                ),
+            ));
+        }
+    }
+    for r in &t.sample_data {
+        for (field, v) in [("width", r.width), ("height", r.height)] {
+            if v > MAX_IMAGE_SIDE {
+                return Err(bad(
+                    "sample_data",
+                    &r.token,
+                    format!(
+                        "{field} {v} pixels exceeds the largest accepted image side, \
+                         {MAX_IMAGE_SIDE} (MAX_IMAGE_SIDE)"
+                    ),
+                ));
+            }
+        }
+    }
+    Ok(())
 }
 
 /// Visibility level 1 … 4 of a visibility record: from its level name (`v0-40` … `v80-100`),

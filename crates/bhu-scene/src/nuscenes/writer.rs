@@ -509,6 +509,15 @@ impl NuScenesWriter {
             if rig.width == 0 || rig.height == 0 {
                 return bad(format!("camera {}: zero image size", rig.channel));
             }
+            if rig.width > super::MAX_IMAGE_SIDE || rig.height > super::MAX_IMAGE_SIDE {
+                return bad(format!(
+                    "camera {}: image size {}×{} exceeds {} pixels per side (MAX_IMAGE_SIDE)",
+                    rig.channel,
+                    rig.width,
+                    rig.height,
+                    super::MAX_IMAGE_SIDE
+                ));
+            }
             let k = rig.intrinsics.matrix();
             if Intrinsics::from_matrix(&k).is_none() {
                 return bad(format!(
