@@ -3,10 +3,16 @@
 //!
 //! Each input is tried twice: as it is, and with its last four bytes replaced by the CRC-32 of the
 //! rest, so that mutations get past the CRC check into the header and section validation.
+//!
+//! Every accepted packet also goes the ground server's way, `received_image` (the X·Y mask and the
+//! X·Y·C frame), so that a packet declaring a huge frame in a few bytes shows up as an allocation
+//! above libFuzzer's `-malloc_limit_mb` / `-rss_limit_mb` (the receiver's `DecodeLimits` must
+//! refuse it first).
 #![no_main]
 
 use bhu_sparse::image::Image;
 use bhu_sparse::packet::{crc32, decode, encode_packet, encode_with, IndexCoding, CRC_LEN};
+use bhu_sparse::pipeline::received_image;
 use libfuzzer_sys::fuzz_target;
 
 /// Frames up to this many values also take the image route (bounds the fuzzer's memory).
@@ -45,6 +51,12 @@ fn check(data: &[u8]) {
         packet.values.iter().all(|&q| q as u32 <= max),
         "value wider than M bits"
     );
+
+    // What the server allocates for it (bounded by the default DecodeLimits).
+    let (frame, mask) = received_image(&packet);
+    assert_eq!(mask.len(), pixels);
+    assert_eq!(mask.iter().filter(|&&m| m == 1).count(), n);
+    assert_eq!(frame.data.len(), pixels * channels);
 
     // Re-encoded with the same coding (Rice with the same k), the bytes are identical: the format
     // is canonical.
