@@ -89,6 +89,11 @@ pub struct AgentConfig {
     /// Denoiser (or critic) updates per environment step, each on its own replay mini-batch.
     /// Default 1 (Algorithm 1).
     pub denoiser_updates: usize,
+    /// The first steps of `steps` train θ_d alone on the exact-search labels of random
+    /// (training frame, action) pairs, before Algorithm 1 starts (ε decays from there). Early
+    /// rewards then come from trained precoders rather than from noise, and the replay holds no
+    /// stale latencies of the untrained generator. Needs `precoder_labels = "search"`. Default 0.
+    pub denoiser_warmup_steps: usize,
     /// ε at step 0. Default 1.
     pub epsilon_start: f64,
     /// ε after `epsilon_decay_steps` (linear decay). Default 0.05.
@@ -133,6 +138,7 @@ impl Default for AgentConfig {
             q_learning_rate: 1e-3,
             denoiser_learning_rate: 1e-3,
             denoiser_updates: 1,
+            denoiser_warmup_steps: 0,
             epsilon_start: 1.0,
             epsilon_end: 0.05,
             epsilon_decay_steps: 3000,
@@ -202,6 +208,18 @@ impl AgentConfig {
                 "denoiser_updates must be in 1..=1000, got {}",
                 self.denoiser_updates
             ));
+        }
+        if self.denoiser_warmup_steps >= self.steps {
+            return bad(format!(
+                "denoiser_warmup_steps ({}) must be below steps ({})",
+                self.denoiser_warmup_steps, self.steps
+            ));
+        }
+        if self.denoiser_warmup_steps > 0 && self.precoder_labels != PrecoderLabels::Search {
+            return bad(
+                "denoiser_warmup_steps trains on search labels: it needs precoder_labels = \"search\""
+                    .into(),
+            );
         }
         if self.checkpoint_every == 0 || self.log_every == 0 {
             return bad("checkpoint_every and log_every must be ≥ 1".into());
@@ -884,9 +902,31 @@ pub fn train(
         }
         let frame = order.1[t % n];
         let mut rng = stream(ac.seed, "step", &[t as u64]);
+        if t < ac.denoiser_warmup_steps {
+            // Warm-up: θ_d alone, on the labels of random (training frame, action) pairs, so
+            // that the Q-network's first rewards come from trained precoders.
+            let pairs: Vec<Transition> = (0..ac.batch_size)
+                .map(|_| Transition {
+                    frame: train_frames[rng.gen_range(0..n)],
+                    action: rng.gen_range(0..env.space.len()),
+                    reward: 0.0,
+                    codewords: Vec::new(),
+                    latency_units: 0.0,
+                })
+                .collect();
+            let all: Vec<usize> = (0..pairs.len()).collect();
+            denoiser_step(&mut agent, &mut d_opt, env, &pairs, &all, &mut rng, ac);
+            state.step += 1;
+            if state.step % ac.checkpoint_every == 0 || state.step == ac.steps {
+                agent.save(&paths, &[&q_opt, &d_opt, &c_opt], &state)?;
+            }
+            observer.on_step(state.step, ac.steps);
+            continue;
+        }
+        let t_rl = t - ac.denoiser_warmup_steps;
         // 1. ε-greedy over the joint actions.
         let s = env.frames[frame].state(env.space.uavs);
-        let action = if rng.gen::<f64>() < ac.epsilon(t) {
+        let action = if rng.gen::<f64>() < ac.epsilon(t_rl) {
             rng.gen_range(0..env.space.len())
         } else {
             agent.greedy(&s)
@@ -970,7 +1010,7 @@ pub fn train(
             };
             let row = TrainRow {
                 step: state.step,
-                epsilon: ac.epsilon(t),
+                epsilon: ac.epsilon(t_rl),
                 reward: m(&|w| w.0),
                 max_latency_s: m(&|w| w.1),
                 utility: m(&|w| w.2),

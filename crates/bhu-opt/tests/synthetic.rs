@@ -87,7 +87,17 @@ fn the_agent_finds_the_known_best_action() {
 
 #[test]
 fn resume_is_bit_exact() {
+    resume_case(0);
+}
+
+#[test]
+fn resume_is_bit_exact_after_a_denoiser_warmup() {
+    resume_case(40);
+}
+
+fn resume_case(warmup: usize) {
     let (mut cfg, env, tr, _) = setup(3, 100);
+    cfg.agent.denoiser_warmup_steps = warmup;
     let dir = tempfile::tempdir().unwrap();
     let whole = dir.path().join("whole");
     let a = train(&cfg, &env, &tr, &whole, false, &Device::flex(), &mut Quiet).unwrap();
@@ -113,6 +123,17 @@ fn resume_is_bit_exact() {
     let m1 = std::fs::read_to_string(whole.join("metrics.csv")).unwrap();
     let m2 = std::fs::read_to_string(parts.join("metrics.csv")).unwrap();
     assert_eq!(m1, m2);
+    // Rows (every 25 steps) start after the warm-up, which takes no decision.
+    let first: usize = m1
+        .lines()
+        .nth(1)
+        .unwrap()
+        .split(',')
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert_eq!(first, if warmup == 0 { 25 } else { 50 });
     // A second fresh run into a non-empty folder is refused; a mismatched resume too.
     assert!(train(&cfg, &env, &tr, &whole, false, &Device::flex(), &mut Quiet).is_err());
     cfg.agent.seed = 9;
@@ -149,6 +170,15 @@ fn the_shipped_config_is_the_default() {
     for (text, needle) in [
         ("[agent]\nstepz = 3\n", "stepz"),
         ("[agent]\nddim_steps = 500\n", "ddim_steps"),
+        (
+            "[agent]\ndenoiser_warmup_steps = 6000\n",
+            "denoiser_warmup_steps",
+        ),
+        (
+            "[agent]\ndenoiser_warmup_steps = 10\nprecoder_labels = \"critic\"\n",
+            "denoiser_warmup_steps",
+        ),
+        ("[agent]\nddim_candidates = 0\n", "ddim_candidates"),
         ("[env.reward]\nalpha = 2.0\n", "alpha"),
         ("train_fraction = 1.0\n", "train_fraction"),
         ("[env]\ncsi_symbols = 0\n", "csi_symbols"),
