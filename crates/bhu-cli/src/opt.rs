@@ -694,6 +694,10 @@ fn figures(a: &FiguresArgs) -> Result<()> {
         let mut cfg = base.clone();
         cfg.env.reward.lambda = *lambda;
         cfg.agent.precoder_labels = *labels;
+        if *labels == agent::PrecoderLabels::Critic {
+            // The warm-up trains on search labels, which the label-free variant must not see.
+            cfg.agent.denoiser_warmup_steps = 0;
+        }
         env.config.reward.lambda = *lambda;
         let dir = a.out.join("runs").join(name);
         let done = Agent::load(&dir, &Device::flex())

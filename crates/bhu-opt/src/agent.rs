@@ -76,7 +76,7 @@ pub enum PrecoderLabels {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct AgentConfig {
-    /// Training steps (frames). Default 6000.
+    /// Training steps (frames). Default 20000.
     pub steps: usize,
     /// Replay mini-batch size. Default 64.
     pub batch_size: usize,
@@ -98,7 +98,7 @@ pub struct AgentConfig {
     pub epsilon_start: f64,
     /// ε after `epsilon_decay_steps` (linear decay). Default 0.05.
     pub epsilon_end: f64,
-    /// Steps of the ε decay. Default 3000.
+    /// Steps of the ε decay. Default 10000.
     pub epsilon_decay_steps: usize,
     /// Discount γ (0 = the paper's one-step target). Default 0.
     pub gamma: f64,
@@ -132,7 +132,7 @@ pub struct AgentConfig {
 impl Default for AgentConfig {
     fn default() -> Self {
         Self {
-            steps: 6000,
+            steps: 20000,
             batch_size: 64,
             replay_capacity: 20000,
             q_learning_rate: 1e-3,
@@ -141,7 +141,7 @@ impl Default for AgentConfig {
             denoiser_warmup_steps: 0,
             epsilon_start: 1.0,
             epsilon_end: 0.05,
-            epsilon_decay_steps: 3000,
+            epsilon_decay_steps: 10000,
             gamma: 0.0,
             target_update_every: 200,
             diffusion_steps: 100,

@@ -171,7 +171,7 @@ fn the_shipped_config_is_the_default() {
         ("[agent]\nstepz = 3\n", "stepz"),
         ("[agent]\nddim_steps = 500\n", "ddim_steps"),
         (
-            "[agent]\ndenoiser_warmup_steps = 6000\n",
+            "[agent]\ndenoiser_warmup_steps = 20000\n",
             "denoiser_warmup_steps",
         ),
         (
