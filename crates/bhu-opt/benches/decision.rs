@@ -6,7 +6,10 @@
 //! - `ddim_precoders`: D = 10 DDIM steps of the denoiser for one action, a batch of
 //!   `ddim_candidates` = 16 samples, each projected to codewords and the lowest-latency one kept
 //!   (what the agent runs instead of the search); `ddim_single`: one sample, no evaluation;
-//! - `evaluate_candidate`: the MMSE rates and max latency of one candidate (of the 16 above);
+//! - `score_candidate`: the max latency of one candidate with a fresh `LatencyScorer` (its
+//!   columns and one Gram/LDLᴴ pass); `score_candidate_cached_columns`: a later candidate whose
+//!   codewords' columns are already computed (the Gram/LDLᴴ pass alone);
+//! - `evaluate_precoders`: the same through the general MMSE evaluation (rates, SINR, latencies);
 //! - `search_4_uavs`: the exact joint min-max-latency search of the same 4-UAV action
 //!   (32⁴ = 1,048,576 combinations), the search-based labels' cost per decision;
 //! - `labels_all_actions`: all 255 actions' exact searches of one frame (the oracle's cost).
@@ -16,6 +19,7 @@
 use std::hint::black_box;
 use std::time::Duration;
 
+use bhu_link::policy::LatencyScorer;
 use bhu_link::search::{exhaustive_search, Objective, SearchProblem};
 use bhu_opt::agent::{Agent, AgentConfig};
 use bhu_opt::env::{exact_labels, EnvConfig, Environment};
@@ -39,7 +43,37 @@ fn decision(c: &mut Criterion) {
         b.iter(|| black_box(agent.precoders_with(&env, 0, full, 0, 1)))
     });
     let cw = agent.precoders_with(&env, 0, full, 0, 1);
-    g.bench_function("evaluate_candidate", |b| {
+    let bits = env.action_bits(0, full).expect("bits");
+    let fr0 = &env.frames[0];
+    g.bench_function("score_candidate", |b| {
+        b.iter(|| {
+            // A fresh scorer: the selected UAVs' columns plus one Gram/LDLᴴ pass.
+            let mut scorer = LatencyScorer::new(
+                &fr0.channel,
+                &env.codebook,
+                &[0, 1, 2, 3],
+                &bits,
+                env.noise_var,
+                env.bandwidth_hz,
+            )
+            .expect("scorer");
+            black_box(scorer.max_latency_s(&cw).expect("score"))
+        })
+    });
+    let mut warm = LatencyScorer::new(
+        &fr0.channel,
+        &env.codebook,
+        &[0, 1, 2, 3],
+        &bits,
+        env.noise_var,
+        env.bandwidth_hz,
+    )
+    .expect("scorer");
+    warm.max_latency_s(&cw).expect("score");
+    g.bench_function("score_candidate_cached_columns", |b| {
+        b.iter(|| black_box(warm.max_latency_s(&cw).expect("score")))
+    });
+    g.bench_function("evaluate_precoders", |b| {
         b.iter(|| black_box(env.step(0, full, &cw).expect("step")))
     });
     let fr = &env.frames[0];
