@@ -405,6 +405,9 @@ pub struct OptEvalArgs {
     /// DDIM samples per decision (default: the run's `agent.ddim_candidates`).
     #[arg(long)]
     ddim_candidates: Option<usize>,
+    /// DDIM steps D per sample (default: the run's `agent.ddim_steps`).
+    #[arg(long)]
+    ddim_steps: Option<usize>,
     /// Print the report as JSON.
     #[arg(long)]
     json: bool,
@@ -434,6 +437,9 @@ fn eval(a: &OptEvalArgs) -> Result<()> {
     if let Some(k) = a.ddim_candidates {
         agent.set_ddim_candidates(k)?;
     }
+    if let Some(d) = a.ddim_steps {
+        agent.set_ddim_steps(d)?;
+    }
     let udir = run_utility(&a.checkpoint, a.utility.as_deref())?;
     let table = UtilityTable::load(&udir)?;
     let (env, train_rows, test_rows) = build_env(table, &cfg, &udir)?;
@@ -447,12 +453,14 @@ fn eval(a: &OptEvalArgs) -> Result<()> {
         cfg.agent.seed,
     )?;
     let value = serde_json::to_value(&report)?;
-    let name = match (a.on_train, a.ddim_candidates) {
-        (true, None) => "eval-train.json".to_string(),
-        (false, None) => "eval.json".to_string(),
-        (true, Some(k)) => format!("eval-train-k{k}.json"),
-        (false, Some(k)) => format!("eval-k{k}.json"),
-    };
+    let mut name = String::from(if a.on_train { "eval-train" } else { "eval" });
+    if let Some(k) = a.ddim_candidates {
+        name += &format!("-k{k}");
+    }
+    if let Some(d) = a.ddim_steps {
+        name += &format!("-d{d}");
+    }
+    name += ".json";
     write_json(&a.checkpoint.join(&name), &value)?;
     if a.json {
         return print_json(&value);
@@ -526,6 +534,9 @@ pub struct DecideArgs {
     /// DDIM samples per decision (default: the run's `agent.ddim_candidates`).
     #[arg(long)]
     ddim_candidates: Option<usize>,
+    /// DDIM steps D per sample (default: the run's `agent.ddim_steps`).
+    #[arg(long)]
+    ddim_steps: Option<usize>,
     /// Print JSON.
     #[arg(long)]
     json: bool,
@@ -535,6 +546,9 @@ fn decide(a: &DecideArgs) -> Result<()> {
     let (mut agent, cfg, _) = Agent::load(&a.checkpoint, &Device::flex())?;
     if let Some(k) = a.ddim_candidates {
         agent.set_ddim_candidates(k)?;
+    }
+    if let Some(d) = a.ddim_steps {
+        agent.set_ddim_steps(d)?;
     }
     let table = UtilityTable::load(&run_utility(&a.checkpoint, a.utility.as_deref())?)?;
     if a.sequence >= table.sequences() {

@@ -99,6 +99,41 @@ fn train_eval_decide_contracts() {
     for key in ["ddim_objective", "search_objective", "ddim_ms", "search_ms"] {
         assert!(e["precoder"][key].is_number(), "precoder.{key}");
     }
+    assert_eq!(e["precoder"]["ddim_candidates"], 16);
+    // Sampling overrides: K samples of D steps, reported and written beside the default eval.
+    let e4 = ok_json(
+        &[
+            "opt",
+            "eval",
+            "--checkpoint",
+            rs,
+            "--timing-frames",
+            "1",
+            "--ddim-candidates",
+            "4",
+            "--ddim-steps",
+            "3",
+            "--json",
+        ],
+        dir.path(),
+    );
+    assert_eq!(e4["precoder"]["ddim_candidates"], 4);
+    assert!(run.join("eval-k4-d3.json").is_file());
+    // The oracle and the search do not depend on the sampling.
+    for key in ["reward", "utility", "max_latency_s"] {
+        assert_eq!(e4["policies"]["oracle"][key], e["policies"]["oracle"][key]);
+    }
+    assert_eq!(
+        e4["precoder"]["search_objective"],
+        e["precoder"]["search_objective"]
+    );
+    for (flag, bad) in [("--ddim-steps", "0"), ("--ddim-candidates", "0")] {
+        fails(
+            &["opt", "eval", "--checkpoint", rs, flag, bad],
+            dir.path(),
+            &[&flag[2..].replace('-', "_")],
+        );
+    }
     // The oracle bounds every policy's reward.
     let oracle = e["policies"]["oracle"]["reward"].as_f64().unwrap();
     for name in [

@@ -625,6 +625,16 @@ impl Agent {
         Ok(())
     }
 
+    /// Overrides [`AgentConfig::ddim_steps`] D (an evaluation setting: θ_d is trained for every τ
+    /// of the T-step schedule, so any D ≤ T samples with it).
+    pub fn set_ddim_steps(&mut self, steps: usize) -> Result<(), OptError> {
+        let mut c = self.config.clone();
+        c.ddim_steps = steps;
+        c.validate()?;
+        self.config = c;
+        Ok(())
+    }
+
     /// The agent's decision on a frame: (action, codewords per selected UAV).
     pub fn decide(&self, env: &Environment, frame: usize, noise_index: u64) -> (usize, Vec<usize>) {
         let state = env.frames[frame].state(env.space.uavs);
