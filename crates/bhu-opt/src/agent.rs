@@ -583,7 +583,15 @@ impl Agent {
             .expect("validated D");
         let b = w.dims()[0];
         let te = self.config.nets.time_embedding;
-        let cterm = self.denoiser.condition_term(c);
+        // One condition row for the whole batch (the candidates of one decision): its term is
+        // computed once and broadcast.
+        let cterm = if c.dims()[0] == 1 && b > 1 {
+            let t = self.denoiser.condition_term(c);
+            let h = t.dims()[1];
+            t.expand([b, h])
+        } else {
+            self.denoiser.condition_term(c)
+        };
         for i in (0..taus.len()).rev() {
             let (tau, prev) = (taus[i], if i == 0 { 0 } else { taus[i - 1] });
             let emb = tensor2(
@@ -666,8 +674,19 @@ impl Agent {
         candidates: usize,
     ) -> Vec<Vec<usize>> {
         let k = candidates.max(1);
-        let c = condition(env, frame, action, self.config.condition);
-        let w = self.generate(&vec![c; k], self.noise("ddim-decide", noise_index, k));
+        let c = tensor2(
+            condition(env, frame, action, self.config.condition),
+            1,
+            self.dims.condition,
+            &self.device,
+        );
+        let w_t = tensor2(
+            self.noise("ddim-decide", noise_index, k),
+            k,
+            self.dims.precoder,
+            &self.device,
+        );
+        let w = to_vec(self.sample_chain(w_t, c));
         let a = env.space.action(action).expect("valid action");
         w.chunks(self.dims.precoder)
             .map(|sample| project(&env.codebook, sample, &a.uavs))
