@@ -2,8 +2,8 @@
 """Independent NumPy reference for bhu-eval (BEV metrics and instance post-processing).
 
 Written from the definitions (FIERY `fiery/metrics.py`, PowerBEV
-`powerbev/utils/instance.py`, as summarised in DESIGN.md section 8 and the
-bhu-eval issue), not from the Rust code.  It works the way FIERY does: a
+`powerbev/utils/instance.py`, as summarised in docs/ARCHITECTURE.md and the
+bhu-eval crate docs), not from the Rust code.  It works the way FIERY does: a
 dense confusion matrix per frame (after compacting the ids of the frame, so
 ids as large as 10^12 stay cheap) and a float32 IoU tested against 0.5.
 
