@@ -150,10 +150,20 @@ impl ActionSpace {
     pub fn parse_kappas(text: &str) -> Result<Vec<f64>, OptError> {
         text.split(',')
             .map(str::trim)
-            .filter(|s| !s.is_empty())
-            .map(|s| {
-                s.parse::<f64>()
-                    .map_err(|_| OptError::Invalid(format!("κ list: {s:?} is not a number")))
+            .enumerate()
+            .map(|(i, s)| {
+                if s.is_empty() {
+                    return Err(OptError::Invalid(format!(
+                        "κ list {text:?}: item {} is empty (a stray comma?)",
+                        i + 1
+                    )));
+                }
+                match s.parse::<f64>() {
+                    Ok(k) if k.is_finite() => Ok(k),
+                    _ => Err(OptError::Invalid(format!(
+                        "κ list: {s:?} is not a finite number"
+                    ))),
+                }
             })
             .collect()
     }
@@ -165,6 +175,23 @@ mod tests {
 
     fn binomial(n: usize, k: usize) -> usize {
         (0..k).fold(1, |acc, i| acc * (n - i) / (i + 1))
+    }
+
+    #[test]
+    fn kappa_lists_reject_empty_items_and_non_numbers() {
+        assert_eq!(
+            ActionSpace::parse_kappas("0.05, 0.15,0.25").unwrap(),
+            vec![0.05, 0.15, 0.25]
+        );
+        for bad in [
+            "0.1,,0.2", "0.1,", ",0.1", "", "0.1,nan", "0.1,inf", "0.1,x",
+        ] {
+            assert!(ActionSpace::parse_kappas(bad).is_err(), "{bad:?}");
+        }
+        let e = ActionSpace::parse_kappas("0.1,,0.2")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("item 2 is empty"), "{e}");
     }
 
     #[test]
