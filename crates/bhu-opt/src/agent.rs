@@ -890,12 +890,18 @@ pub fn train(
         c_opt = c_opt.load_record(load("critic")?);
         truncate_metrics(&paths.metrics(), state.step)?;
     } else {
-        if out.exists()
-            && std::fs::read_dir(out)
-                .map_err(|e| io_err(out, e))?
-                .next()
-                .is_some()
-        {
+        // A folder becomes a run with its first checkpoint (state.json): before that it holds at
+        // most the config and the metrics header of a start that failed, and a rerun reuses it.
+        let mut foreign = false;
+        if out.exists() {
+            for entry in std::fs::read_dir(out).map_err(|e| io_err(out, e))? {
+                let name = entry.map_err(|e| io_err(out, e))?.file_name();
+                if name != "config.toml" && name != "metrics.csv" {
+                    foreign = true;
+                }
+            }
+        }
+        if foreign {
             return Err(OptError::Invalid(format!(
                 "{} is not empty: use --resume to continue that run, or another --out",
                 out.display()

@@ -136,6 +136,18 @@ fn resume_case(warmup: usize) {
     assert_eq!(first, if warmup == 0 { 25 } else { 50 });
     // A second fresh run into a non-empty folder is refused; a mismatched resume too.
     assert!(train(&cfg, &env, &tr, &whole, false, &Device::flex(), &mut Quiet).is_err());
+    // What a start that failed before its first checkpoint leaves (config and metrics header)
+    // does not block a fresh run, which then equals the uninterrupted one.
+    let failed = dir.path().join("failed");
+    std::fs::create_dir_all(&failed).unwrap();
+    std::fs::write(failed.join("config.toml"), "stale").unwrap();
+    std::fs::write(failed.join("metrics.csv"), m1.lines().next().unwrap()).unwrap();
+    let c = train(&cfg, &env, &tr, &failed, false, &Device::flex(), &mut Quiet).unwrap();
+    assert_eq!(w(&a), w(&c));
+    assert_eq!(
+        std::fs::read_to_string(failed.join("metrics.csv")).unwrap(),
+        m1
+    );
     cfg.agent.seed = 9;
     assert!(train(&cfg, &env, &tr, &whole, true, &Device::flex(), &mut Quiet).is_err());
 }
