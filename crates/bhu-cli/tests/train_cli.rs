@@ -221,6 +221,44 @@ fn train_then_eval_contract() {
     );
 }
 
+/// A start that failed before its first checkpoint leaves the config and the CSV headers; the
+/// rerun without --resume reuses the folder, while a folder holding anything else (a checkpoint)
+/// is still refused.
+#[test]
+fn a_failed_start_does_not_block_the_rerun() {
+    let dir = tmp();
+    let data = dir.path().join("data");
+    bhu_scene::nuscenes::fixture::write_tiny_dataset(&data).unwrap();
+    let cfg = dir.path().join("tiny.toml");
+    std::fs::write(&cfg, TINY).unwrap();
+    let run = dir.path().join("run");
+    std::fs::create_dir_all(&run).unwrap();
+    for f in ["config.toml", "metrics.csv", "steps.csv"] {
+        std::fs::write(run.join(f), "left by a failed start\n").unwrap();
+    }
+    let (c, d, r) = (
+        cfg.to_str().unwrap(),
+        data.to_str().unwrap(),
+        run.to_str().unwrap(),
+    );
+    ok(
+        &["train", "--config", c, "--data", d, "--out", r],
+        dir.path(),
+    );
+    assert!(run.join("state.json").is_file());
+    let metrics = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
+    assert!(
+        metrics.starts_with("epoch,global_step,train_loss"),
+        "{metrics}"
+    );
+    // Now a real run: a fresh start into it is refused.
+    fails(
+        &["train", "--config", c, "--data", d, "--out", r],
+        dir.path(),
+        &["--resume"],
+    );
+}
+
 #[test]
 fn bad_configs_are_clean_errors() {
     let dir = tmp();
