@@ -257,6 +257,25 @@ fn a_failed_start_does_not_block_the_rerun() {
         dir.path(),
         &["--resume"],
     );
+    // An edited state.json is checked against the run, not trusted.
+    let state_path = run.join("state.json");
+    let good = std::fs::read_to_string(&state_path).unwrap();
+    let v: serde_json::Value = serde_json::from_str(&good).unwrap();
+    for (key, value) in [
+        ("step_in_epoch", 999_999),
+        ("epoch", 99),
+        ("global_step", 12_345),
+    ] {
+        let mut edited = v.clone();
+        edited[key] = serde_json::json!(value);
+        std::fs::write(&state_path, edited.to_string()).unwrap();
+        fails(
+            &["train", "--config", c, "--data", d, "--out", r, "--resume"],
+            dir.path(),
+            &["state.json", "not a point of this run"],
+        );
+    }
+    std::fs::write(&state_path, good).unwrap();
 }
 
 #[test]

@@ -322,6 +322,23 @@ pub fn train(
                 cfg.train.seed
             )));
         }
+        // The counters must describe a point of this run (same data, batch size and epochs).
+        let per_epoch = train_seqs.len().div_ceil(cfg.train.batch_size.max(1));
+        if state.epoch > cfg.train.epochs
+            || state.step_in_epoch > per_epoch
+            || state.global_step != state.epoch * per_epoch + state.step_in_epoch
+        {
+            return Err(TrainError::Invalid(format!(
+                "{}: epoch {}, step_in_epoch {}, global_step {} is not a point of this run \
+                 ({} epochs of {per_epoch} steps): the state was edited, or the data or \
+                 batch size changed since the run started",
+                paths.state().display(),
+                state.epoch,
+                state.step_in_epoch,
+                state.global_step,
+                cfg.train.epochs
+            )));
+        }
         load_safetensors(&mut model, &paths.model())
             .map_err(|e| TrainError::Invalid(e.to_string()))?;
         let record = OptimizerRecord::load(paths.optimizer())
