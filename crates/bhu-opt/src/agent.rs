@@ -879,6 +879,7 @@ pub fn train(
             )));
         }
         a.check_env(env)?;
+        check_state(&st, ac, env, &paths.state())?;
         agent = a;
         state = st;
         let load = |name: &str| -> Result<OptimizerRecord, OptError> {
@@ -1074,6 +1075,47 @@ pub fn train(
         observer.on_step(state.step, ac.steps);
     }
     Ok(agent)
+}
+
+/// `state.json` is checked against the run, not trusted: a step within the run, a replay within
+/// its capacity, and transitions that name frames, actions and codewords of this environment.
+fn check_state(
+    st: &AgentState,
+    ac: &AgentConfig,
+    env: &Environment,
+    path: &Path,
+) -> Result<(), OptError> {
+    let bad = |m: String| Err(OptError::Invalid(format!("{}: {m}", path.display())));
+    if st.step > ac.steps {
+        return bad(format!(
+            "step {} beyond the run's {} steps",
+            st.step, ac.steps
+        ));
+    }
+    if st.replay.len() > ac.replay_capacity || st.replay.len() > st.step {
+        return bad(format!(
+            "{} replay entries after {} steps (capacity {})",
+            st.replay.len(),
+            st.step,
+            ac.replay_capacity
+        ));
+    }
+    for (i, tr) in st.replay.iter().enumerate() {
+        let ok = tr.frame < env.frames.len()
+            && env.space.action(tr.action).is_ok_and(|a| {
+                a.uavs.len() == tr.codewords.len()
+                    && tr.codewords.iter().all(|&c| c < env.codebook.len())
+            })
+            && tr.reward.is_finite()
+            && tr.latency_units.is_finite();
+        if !ok {
+            return bad(format!(
+                "replay entry {i} (frame {}, action {}) is not a transition of this environment",
+                tr.frame, tr.action
+            ));
+        }
+    }
+    Ok(())
 }
 
 fn append(path: &Path, line: &str) -> Result<(), OptError> {

@@ -134,6 +134,23 @@ fn resume_case(warmup: usize) {
         .parse()
         .unwrap();
     assert_eq!(first, if warmup == 0 { 25 } else { 50 });
+    // An edited state.json is checked, not trusted (no panic on a foreign frame index).
+    let state_path = parts.join("state.json");
+    let good = std::fs::read_to_string(&state_path).unwrap();
+    let v: serde_json::Value = serde_json::from_str(&good).unwrap();
+    let mut far = v.clone();
+    far["step"] = serde_json::json!(1000);
+    let mut foreign = v.clone();
+    foreign["replay"][0]["frame"] = serde_json::json!(1_000_000);
+    for (edited, needle) in [(far, "beyond"), (foreign, "replay entry 0")] {
+        std::fs::write(&state_path, edited.to_string()).unwrap();
+        let e = train(&cfg, &env, &tr, &parts, true, &Device::flex(), &mut Quiet)
+            .err()
+            .expect("an edited state must be refused")
+            .to_string();
+        assert!(e.contains(needle) && e.contains("state.json"), "{e}");
+    }
+    std::fs::write(&state_path, good).unwrap();
     // A second fresh run into a non-empty folder is refused; a mismatched resume too.
     assert!(train(&cfg, &env, &tr, &whole, false, &Device::flex(), &mut Quiet).is_err());
     // What a start that failed before its first checkpoint leaves (config and metrics header)
