@@ -434,12 +434,7 @@ fn run_utility(run: &Path, utility: Option<&Path>) -> Result<PathBuf> {
 
 fn eval(a: &OptEvalArgs) -> Result<()> {
     let (mut agent, cfg, _) = Agent::load(&a.checkpoint, &Device::flex())?;
-    if let Some(k) = a.ddim_candidates {
-        agent.set_ddim_candidates(k)?;
-    }
-    if let Some(d) = a.ddim_steps {
-        agent.set_ddim_steps(d)?;
-    }
+    agent.set_sampling(a.ddim_candidates, a.ddim_steps)?;
     let udir = run_utility(&a.checkpoint, a.utility.as_deref())?;
     let table = UtilityTable::load(&udir)?;
     let (env, train_rows, test_rows) = build_env(table, &cfg, &udir)?;
@@ -544,12 +539,7 @@ pub struct DecideArgs {
 
 fn decide(a: &DecideArgs) -> Result<()> {
     let (mut agent, cfg, _) = Agent::load(&a.checkpoint, &Device::flex())?;
-    if let Some(k) = a.ddim_candidates {
-        agent.set_ddim_candidates(k)?;
-    }
-    if let Some(d) = a.ddim_steps {
-        agent.set_ddim_steps(d)?;
-    }
+    agent.set_sampling(a.ddim_candidates, a.ddim_steps)?;
     let table = UtilityTable::load(&run_utility(&a.checkpoint, a.utility.as_deref())?)?;
     if a.sequence >= table.sequences() {
         bail!(

@@ -19,7 +19,6 @@
 use std::hint::black_box;
 use std::time::Duration;
 
-use bhu_link::policy::LatencyScorer;
 use bhu_link::search::{exhaustive_search, Objective, SearchProblem};
 use bhu_opt::agent::{Agent, AgentConfig};
 use bhu_opt::env::{exact_labels, EnvConfig, Environment};
@@ -43,32 +42,14 @@ fn decision(c: &mut Criterion) {
         b.iter(|| black_box(agent.precoders_with(&env, 0, full, 0, 1)))
     });
     let cw = agent.precoders_with(&env, 0, full, 0, 1);
-    let bits = env.action_bits(0, full).expect("bits");
-    let fr0 = &env.frames[0];
     g.bench_function("score_candidate", |b| {
         b.iter(|| {
             // A fresh scorer: the selected UAVs' columns plus one Gram/LDLᴴ pass.
-            let mut scorer = LatencyScorer::new(
-                &fr0.channel,
-                &env.codebook,
-                &[0, 1, 2, 3],
-                &bits,
-                env.noise_var,
-                env.bandwidth_hz,
-            )
-            .expect("scorer");
+            let mut scorer = env.latency_scorer(0, full).expect("scorer");
             black_box(scorer.max_latency_s(&cw).expect("score"))
         })
     });
-    let mut warm = LatencyScorer::new(
-        &fr0.channel,
-        &env.codebook,
-        &[0, 1, 2, 3],
-        &bits,
-        env.noise_var,
-        env.bandwidth_hz,
-    )
-    .expect("scorer");
+    let mut warm = env.latency_scorer(0, full).expect("scorer");
     warm.max_latency_s(&cw).expect("score");
     g.bench_function("score_candidate_cached_columns", |b| {
         b.iter(|| black_box(warm.max_latency_s(&cw).expect("score")))

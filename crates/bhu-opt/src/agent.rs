@@ -39,7 +39,6 @@ use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
 use bhu_link::codebook::Codebook;
-use bhu_link::policy::LatencyScorer;
 use bhu_link::rng::stream;
 use bhu_link::C64;
 use bhu_perception::checkpoint::{load_safetensors, renumber_params, save_safetensors};
@@ -623,21 +622,17 @@ impl Agent {
             .collect()
     }
 
-    /// Overrides [`AgentConfig::ddim_candidates`] (an evaluation setting; the networks do not
-    /// depend on it).
-    pub fn set_ddim_candidates(&mut self, candidates: usize) -> Result<(), OptError> {
+    /// Overrides the sampling of [`AgentConfig::ddim_candidates`] (K) and
+    /// [`AgentConfig::ddim_steps`] (D), evaluation settings: the networks do not depend on K,
+    /// and θ_d is trained for every τ of the T-step schedule, so any D ≤ T samples with it.
+    pub fn set_sampling(
+        &mut self,
+        candidates: Option<usize>,
+        steps: Option<usize>,
+    ) -> Result<(), OptError> {
         let mut c = self.config.clone();
-        c.ddim_candidates = candidates;
-        c.validate()?;
-        self.config = c;
-        Ok(())
-    }
-
-    /// Overrides [`AgentConfig::ddim_steps`] D (an evaluation setting: θ_d is trained for every τ
-    /// of the T-step schedule, so any D ≤ T samples with it).
-    pub fn set_ddim_steps(&mut self, steps: usize) -> Result<(), OptError> {
-        let mut c = self.config.clone();
-        c.ddim_steps = steps;
+        c.ddim_candidates = candidates.unwrap_or(c.ddim_candidates);
+        c.ddim_steps = steps.unwrap_or(c.ddim_steps);
         c.validate()?;
         self.config = c;
         Ok(())
@@ -707,17 +702,7 @@ impl Agent {
         if all.len() == 1 {
             return all.swap_remove(0);
         }
-        let a = env.space.action(action).expect("valid action");
-        let bits = env.action_bits(frame, action).unwrap_or_default();
-        let fr = &env.frames[frame];
-        let Ok(mut scorer) = LatencyScorer::new(
-            &fr.channel,
-            &env.codebook,
-            &a.uavs,
-            &bits,
-            env.noise_var,
-            env.bandwidth_hz,
-        ) else {
+        let Ok(mut scorer) = env.latency_scorer(frame, action) else {
             return all.swap_remove(0);
         };
         let mut best = (0, f64::INFINITY);
@@ -891,17 +876,8 @@ pub fn train(
         c_opt = c_opt.load_record(load("critic")?);
         truncate_metrics(&paths.metrics(), state.step)?;
     } else {
-        // A folder becomes a run with its first checkpoint (state.json): before that it holds at
-        // most the config and the metrics header of a start that failed, and a rerun reuses it.
-        let mut foreign = false;
-        if out.exists() {
-            for entry in std::fs::read_dir(out).map_err(|e| io_err(out, e))? {
-                let name = entry.map_err(|e| io_err(out, e))?.file_name();
-                if name != "config.toml" && name != "metrics.csv" {
-                    foreign = true;
-                }
-            }
-        }
+        let foreign = !bhu_perception::checkpoint::holds_only(out, &["config.toml", "metrics.csv"])
+            .map_err(|e| io_err(out, e))?;
         if foreign {
             return Err(OptError::Invalid(format!(
                 "{} is not empty: use --resume to continue that run, or another --out",

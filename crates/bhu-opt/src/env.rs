@@ -27,7 +27,7 @@
 use bhu_link::channel::{ChannelSimulator, LinkConfig};
 use bhu_link::codebook::Codebook;
 use bhu_link::mimo::UplinkChannel;
-use bhu_link::policy::{evaluate_precoders, first_symbols, PrecoderOutcome};
+use bhu_link::policy::{evaluate_precoders, first_symbols, LatencyScorer, PrecoderOutcome};
 use bhu_link::search::{exhaustive_search_many, Objective, SearchProblem};
 use bhu_link::C64;
 use serde::{Deserialize, Serialize};
@@ -353,6 +353,29 @@ impl Environment {
             .zip(&a.levels)
             .map(|(&u, &l)| f.bits[u * k + l])
             .collect())
+    }
+
+    /// A max-latency scorer of codeword candidates for an action on a frame (its CSI, the
+    /// action's UAVs and packet bits).
+    pub fn latency_scorer(
+        &self,
+        frame: usize,
+        action: usize,
+    ) -> Result<LatencyScorer<'_>, OptError> {
+        let a = self.space.action(action)?;
+        let f = self
+            .frames
+            .get(frame)
+            .ok_or_else(|| OptError::Invalid(format!("frame {frame} out of range")))?;
+        let bits = self.action_bits(frame, action)?;
+        Ok(LatencyScorer::new(
+            &f.channel,
+            &self.codebook,
+            &a.uavs,
+            &bits,
+            self.noise_var,
+            self.bandwidth_hz,
+        )?)
     }
 
     /// The reward of an action with the given codewords (one per selected UAV) on a frame.

@@ -39,6 +39,21 @@ pub enum CheckpointError {
     },
 }
 
+/// Whether `dir` is absent or holds nothing but files named in `own`: a run folder becomes a run
+/// with its first checkpoint, and before that it holds at most what a failed start wrote (its
+/// config and CSV headers), which a fresh start may overwrite.
+pub fn holds_only(dir: &Path, own: &[&str]) -> std::io::Result<bool> {
+    if !dir.exists() {
+        return Ok(true);
+    }
+    for entry in std::fs::read_dir(dir)? {
+        let name = entry?.file_name();
+        if !own.iter().any(|o| name == *o) {
+            return Ok(false);
+        }
+    }
+    Ok(true)
+}
 /// Gives every float parameter the id of its index in visit order (0, 1, 2, …).
 pub fn renumber_params<M: Module>(module: M) -> M {
     struct Renumber(u64);

@@ -356,21 +356,11 @@ pub fn train(
                 .is_some_and(|epoch| epoch <= state.epoch)
         })?;
     } else {
-        // A folder becomes a run with its first checkpoint (state.json): before that it holds at
-        // most what a start that failed wrote (config and CSV headers or rows), and a rerun
-        // reuses it.
-        let mut foreign = false;
-        if paths.dir.exists() {
-            for entry in std::fs::read_dir(&paths.dir).map_err(|e| io_err(&paths.dir, e))? {
-                let name = entry.map_err(|e| io_err(&paths.dir, e))?.file_name();
-                if !["config.toml", "metrics.csv", "steps.csv"]
-                    .iter()
-                    .any(|own| name == *own)
-                {
-                    foreign = true;
-                }
-            }
-        }
+        let foreign = !crate::checkpoint::holds_only(
+            &paths.dir,
+            &["config.toml", "metrics.csv", "steps.csv"],
+        )
+        .map_err(|e| io_err(&paths.dir, e))?;
         if foreign {
             return Err(TrainError::Invalid(format!(
                 "{} is not empty: use --resume to continue that run, or another --out",
