@@ -1,5 +1,6 @@
 //! `bhu` — communication-efficient multi-UAV cooperative perception, one binary.
 
+mod closed_loop;
 mod demo;
 mod importance;
 mod link;
@@ -66,6 +67,13 @@ enum Command {
     /// DDIM precoders), evaluation against the oracle and baselines, single decisions.
     #[command(subcommand)]
     Opt(opt::OptCommand),
+    /// The closed loop, frame by frame: channels, the policy's decision, real Top-K packets over
+    /// the MU-MIMO uplink with a deadline, the server's reconstruction and BEV prediction,
+    /// IoU / VPQ and the reward. `bhu run merge` joins its shards.
+    Run(closed_loop::RunArgs),
+    /// One self-contained HTML report of a `bhu run` folder: a frame slider over the decisions,
+    /// UAV views, reconstructions and BEV predictions, time series and summary tables.
+    Report(closed_loop::ReportArgs),
 }
 
 fn main() -> ExitCode {
@@ -88,6 +96,8 @@ fn main() -> ExitCode {
         Command::Eval(args) => train::run_eval(&args),
         Command::Importance(cmd) => importance::run(cmd),
         Command::Opt(cmd) => opt::run(cmd),
+        Command::Run(args) => closed_loop::run_cmd(&args),
+        Command::Report(args) => closed_loop::report_cmd(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -11,7 +11,7 @@ use bhu_link::mimo::UplinkChannel;
 use bhu_opt::action::ActionSpace;
 use bhu_opt::agent::{self, Agent, OptConfig, TrainObserver, TrainRow};
 use bhu_opt::baselines::evaluate;
-use bhu_opt::env::{channel_features, Environment, FrameTable};
+use bhu_opt::env::{Environment, FrameTable, OnboardReport};
 use bhu_opt::utility::compute::{compute, parse_split, sha256_file, UtilityJob};
 use bhu_opt::utility::{parse_shard, UtilityTable};
 use bhu_perception::data::{parse_uavs, UplinkConfig};
@@ -561,30 +561,15 @@ fn decide(a: &DecideArgs) -> Result<()> {
     let csi: UplinkChannel = bhu_link::policy::first_symbols(&full, cfg.env.csi_symbols)?;
     // One-frame environment: the file's channel and the row's onboard features; labels unused.
     let codebook = bhu_link::codebook::Codebook::for_ports(csi.tx)?;
-    let (cf, single) = channel_features(&csi, &codebook, noise_var);
     let u = table.index.space.uavs;
     let k = table.index.space.kappas.len();
-    let mut image_features = Vec::new();
-    let mut bits = Vec::new();
-    for uav in 0..u {
-        image_features.extend_from_slice(table.features(a.sequence, uav));
-        for l in 0..k {
-            let b = table.bits(a.sequence, uav, l);
-            bits.push(b);
-            image_features.push((b / 1e6) as f32);
-        }
-    }
-    let frame = FrameTable {
-        sequence: a.sequence,
-        draw: 0,
-        channel_frame: a.frame,
-        channel: csi,
-        channel_features: cf,
-        image_features,
-        bits,
-        labels: Vec::new(),
-        single_best: single,
-    };
+    let reports: Vec<OnboardReport> = (0..u)
+        .map(|uav| OnboardReport {
+            features: table.features(a.sequence, uav).to_vec(),
+            bits: (0..k).map(|l| table.bits(a.sequence, uav, l)).collect(),
+        })
+        .collect();
+    let frame = FrameTable::observed(a.sequence, a.frame, csi, &codebook, noise_var, &reports);
     let space = ActionSpace::new(u, table.index.space.kappas.clone())?;
     let env = Environment {
         space: space.clone(),

@@ -421,18 +421,10 @@ fn bad_tables_and_configs_fail_cleanly() {
 
 #[test]
 fn utility_command_writes_a_table() {
-    use bhu_perception::checkpoint::save_safetensors;
-    use bhu_perception::config::PerceptionConfig;
     let dir = tmp();
     let data = dir.path().join("data");
     bhu_scene::nuscenes::fixture::write_tiny_dataset(&data).unwrap();
-    let run = dir.path().join("perc");
-    std::fs::create_dir_all(&run).unwrap();
-    let text = include_str!("../../bhu-perception/tests/data/tiny_model.toml");
-    std::fs::write(run.join("config.toml"), text).unwrap();
-    let cfg = PerceptionConfig::from_toml(text).unwrap();
-    let model = cfg.init_seeded(5, &bhu_perception::Device::flex()).unwrap();
-    save_safetensors(&model, &run.join("model.safetensors")).unwrap();
+    let run = common::tiny_perception_run(&dir.path().join("perc"), 5);
     let u = dir.path().join("U");
     let args = [
         "opt",

@@ -419,6 +419,50 @@ impl Environment {
     }
 }
 
+/// What one UAV reports onboard for a frame: its importance statistics (the utility table's
+/// image features) and its real packet bits at every κ level.
+#[derive(Clone, Debug, PartialEq)]
+pub struct OnboardReport {
+    /// The F image features.
+    pub features: Vec<f32>,
+    /// D_u at every κ level, bits.
+    pub bits: Vec<f64>,
+}
+
+impl FrameTable {
+    /// A frame from what is known at decision time: the CSI at the BS and every UAV's onboard
+    /// report, with no labels (the closed loop's frames, `bhu opt decide`). `sequence` is the
+    /// caller's row index (unused by decisions).
+    pub fn observed(
+        sequence: usize,
+        channel_frame: usize,
+        csi: UplinkChannel,
+        codebook: &Codebook,
+        noise_var: f64,
+        reports: &[OnboardReport],
+    ) -> FrameTable {
+        let (channel_features, single_best) = channel_features(&csi, codebook, noise_var);
+        let mut image_features = Vec::new();
+        let mut bits = Vec::new();
+        for r in reports {
+            image_features.extend_from_slice(&r.features);
+            image_features.extend(r.bits.iter().map(|b| (b / 1e6) as f32));
+            bits.extend_from_slice(&r.bits);
+        }
+        FrameTable {
+            sequence,
+            draw: 0,
+            channel_frame,
+            channel: csi,
+            channel_features,
+            image_features,
+            bits,
+            labels: Vec::new(),
+            single_best,
+        }
+    }
+}
+
 #[allow(clippy::too_many_arguments)]
 fn build_frame(
     space: &ActionSpace,
@@ -435,45 +479,36 @@ fn build_frame(
     let u = space.uavs;
     let k = space.kappas.len();
     let ix = &utility.index;
-    let bits: Vec<f64> = (0..u)
-        .flat_map(|uav| {
-            (0..k).map(move |l| match config.reward.data_size {
-                DataSize::Packet => utility.bits(row, uav, l),
-                DataSize::Paper => paper_bits(
-                    space.kappas[l],
-                    ix.image[0],
-                    ix.image[1],
-                    ix.image[2],
-                    ix.image[3] as u32,
-                ),
-            })
+    let reports: Vec<OnboardReport> = (0..u)
+        .map(|uav| OnboardReport {
+            features: utility.features(row, uav).to_vec(),
+            bits: (0..k)
+                .map(|l| match config.reward.data_size {
+                    DataSize::Packet => utility.bits(row, uav, l),
+                    DataSize::Paper => paper_bits(
+                        space.kappas[l],
+                        ix.image[0],
+                        ix.image[1],
+                        ix.image[2],
+                        ix.image[3] as u32,
+                    ),
+                })
+                .collect(),
         })
         .collect();
-    let (channel_features, single_best) = channel_features(&csi, codebook, noise_var);
-    let mut image_features = Vec::new();
-    for uav in 0..u {
-        image_features.extend_from_slice(utility.features(row, uav));
-        image_features.extend(
-            bits[uav * k..(uav + 1) * k]
-                .iter()
-                .map(|b| (b / 1e6) as f32),
-        );
-    }
-    let labels = match cached_labels {
+    let mut frame = FrameTable::observed(row, channel_frame, csi, codebook, noise_var, &reports);
+    frame.labels = match cached_labels {
         Some(l) if l.len() == space.len() => l,
-        _ => exact_labels(space, codebook, &csi, &bits, noise_var, bandwidth_hz)?,
+        _ => exact_labels(
+            space,
+            codebook,
+            &frame.channel,
+            &frame.bits,
+            noise_var,
+            bandwidth_hz,
+        )?,
     };
-    Ok(FrameTable {
-        sequence: row,
-        draw: 0,
-        channel_frame,
-        channel: csi,
-        channel_features,
-        image_features,
-        bits,
-        labels,
-        single_best,
-    })
+    Ok(frame)
 }
 
 /// The channel features of every UAV (module doc) and each UAV's best single-user codeword.

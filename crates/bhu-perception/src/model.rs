@@ -46,6 +46,38 @@ pub enum BatchImages {
     Sparse(Vec<(Image, Vec<u8>, usize)>),
 }
 
+/// One image the ground server holds for a prediction (see [`BhuModel::forward_received`]).
+#[derive(Clone, Debug)]
+pub struct ReceivedImage {
+    /// The received pixels in [0, 1], zeros elsewhere, `[3, H, W]`.
+    pub image: Image,
+    /// 1 where a pixel was received, `[H·W]`.
+    pub mask: Vec<u8>,
+    /// The UAV's camera index (its σ_u).
+    pub uav: usize,
+    /// Input frame of the prediction (0 = t−2, 2 = t0).
+    pub frame: usize,
+    /// Intrinsics of the preprocessed image.
+    pub intrinsics: [[f64; 3]; 3],
+    /// Camera → BEV (the prediction's t0 ego frame) extrinsics.
+    pub extrinsics: [[f64; 4]; 4],
+}
+
+/// An image after the per-image stages (see [`BhuModel::lift_received`]).
+#[derive(Clone, Debug)]
+pub struct LiftedImage {
+    /// Depth-bin logits `[1, D, h, w]`.
+    pub bin_logits: Tensor<4>,
+    /// Lift features `[1, C, h, w]`.
+    pub features: Tensor<4>,
+    /// Input frame of the prediction (0 = t−2, 2 = t0).
+    pub frame: usize,
+    /// Intrinsics of the preprocessed image.
+    pub intrinsics: [[f64; 3]; 3],
+    /// Camera → BEV (the prediction's t0 ego frame) extrinsics.
+    pub extrinsics: [[f64; 4]; 4],
+}
+
 /// Errors of the forward pass (shapes or plans that do not fit).
 #[derive(Debug, thiserror::Error)]
 #[error("{0}")]
@@ -130,6 +162,138 @@ impl BhuModel {
         Ok(self.temporal.forward(bev))
     }
 
+    /// The ground server's forward for one prediction from the images it actually holds: each
+    /// takes part in its input frame's BEV, and an image that never arrived adds nothing (a UAV
+    /// that sent nothing at a frame is left out of that frame's fusion, as an unselected UAV is
+    /// in training). With no image at all the temporal decoder sees an empty BEV.
+    /// [`lift_received`](Self::lift_received) then [`predict_lifted`](Self::predict_lifted).
+    ///
+    /// # Shapes
+    /// every image `[3, height, width]` with its mask `[height·width]`; returns `segmentation`
+    /// and `flow` `[1, 6, 2, H_bev, W_bev]`
+    pub fn forward_received(
+        &self,
+        cfg: &PerceptionConfig,
+        received: &[ReceivedImage],
+        height: usize,
+        width: usize,
+        device: &Device,
+    ) -> Result<TemporalOutput, ModelError> {
+        let lifted = self.lift_received(received, height, width)?;
+        self.predict_lifted(cfg, &lifted, height, width, device)
+    }
+
+    /// The per-image stages (interpolation, backbone, pixel decoder, lift head) of received
+    /// images, one batch. They do not depend on the prediction's reference frame, so a server
+    /// computes them once per image and reuses them in the three predictions that see it.
+    ///
+    /// # Shapes
+    /// returns per image `bin_logits` `[1, D, h, w]` and `features` `[1, C, h, w]` (stride 4)
+    pub fn lift_received(
+        &self,
+        received: &[ReceivedImage],
+        height: usize,
+        width: usize,
+    ) -> Result<Vec<LiftedImage>, ModelError> {
+        if received.is_empty() {
+            return Ok(Vec::new());
+        }
+        for r in received {
+            if r.image.channels != 3 || r.image.height != height || r.image.width != width {
+                return Err(ModelError(format!(
+                    "a received image is {}×{}×{}, the server expects 3×{height}×{width}",
+                    r.image.channels, r.image.height, r.image.width
+                )));
+            }
+            if r.mask.len() != height * width || r.frame >= INPUT_FRAMES {
+                return Err(ModelError(format!(
+                    "a received image has a mask of {} pixels (expected {}) or input frame {} (≥ {INPUT_FRAMES})",
+                    r.mask.len(),
+                    height * width,
+                    r.frame
+                )));
+            }
+        }
+        let inputs: Vec<Received<'_>> = received
+            .iter()
+            .map(|r| Received {
+                image: &r.image,
+                mask: &r.mask,
+                uav: r.uav,
+            })
+            .collect();
+        let images = normalize_imagenet(self.interp.forward(&inputs).map_err(err)?);
+        let features = self.backbone.forward(images);
+        let decoded = self.pixel_decoder.forward(features);
+        let (bin_logits, bev_features) = self.lift.forward(decoded.mask_features);
+        Ok(received
+            .iter()
+            .enumerate()
+            .map(|(i, r)| LiftedImage {
+                bin_logits: bin_logits.clone().narrow(0, i, 1),
+                features: bev_features.clone().narrow(0, i, 1),
+                frame: r.frame,
+                intrinsics: r.intrinsics,
+                extrinsics: r.extrinsics,
+            })
+            .collect())
+    }
+
+    /// Splat, fusion and temporal decoder over lifted images (see
+    /// [`forward_received`](Self::forward_received)); `height` × `width` is the image size.
+    pub fn predict_lifted(
+        &self,
+        cfg: &PerceptionConfig,
+        lifted: &[LiftedImage],
+        height: usize,
+        width: usize,
+        device: &Device,
+    ) -> Result<TemporalOutput, ModelError> {
+        let grid = cfg.grid().map_err(err)?;
+        let stride = 4;
+        let (fh, fw) = (height.div_ceil(stride), width.div_ceil(stride));
+        let bev = if lifted.is_empty() {
+            Tensor::zeros(
+                [INPUT_FRAMES, cfg.lift.bev_channels, grid.rows, grid.cols],
+                device,
+            )
+        } else {
+            let mut plans = Vec::with_capacity(lifted.len());
+            for l in lifted {
+                if l.frame >= INPUT_FRAMES {
+                    return Err(ModelError(format!(
+                        "a lifted image has input frame {} (≥ {INPUT_FRAMES})",
+                        l.frame
+                    )));
+                }
+                plans.push(
+                    camera_plan(&l.intrinsics, &l.extrinsics, height, width, cfg).map_err(err)?,
+                );
+            }
+            let slots: Vec<(usize, usize, &LiftPlan)> = lifted
+                .iter()
+                .zip(&plans)
+                .enumerate()
+                .map(|(i, (l, p))| (i, l.frame, p))
+                .collect();
+            let index = SplatIndex::build(
+                &slots,
+                lifted.len(),
+                (fh, fw),
+                cfg.lift.bins.bins(),
+                INPUT_FRAMES,
+                &grid,
+                device,
+            )
+            .map_err(err)?;
+            let features = Tensor::cat(lifted.iter().map(|l| l.features.clone()).collect(), 0);
+            let bins = Tensor::cat(lifted.iter().map(|l| l.bin_logits.clone()).collect(), 0);
+            splat(features, bins, &index).map_err(err)?
+        };
+        let [t, c, h, w] = bev.dims();
+        Ok(self.temporal.forward(bev.reshape([1, t, c, h, w])))
+    }
+
     /// What the ground server reconstructs: the whole images, or the Gaussian interpolation
     /// (learnable σ_u) of the received pixels.
     ///
@@ -200,25 +364,32 @@ pub fn normalize_imagenet(x: Tensor<4>) -> Tensor<4> {
 /// The lift plans of an example's images (index t·U + k), from each camera's calibration, for
 /// feature maps at stride 4.
 pub fn lift_plans(e: &Example, cfg: &PerceptionConfig) -> Result<Vec<LiftPlan>, ConfigError> {
-    let inv = |m: String| ConfigError::Invalid(m);
+    (0..INPUT_FRAMES * e.uav_count())
+        .map(|i| camera_plan(&e.intrinsics[i], &e.extrinsics[i], e.height, e.width, cfg))
+        .collect()
+}
+
+/// The lift plan of one camera of a `height` × `width` image, for feature maps at stride 4.
+pub fn camera_plan(
+    intrinsics: &[[f64; 3]; 3],
+    extrinsics: &[[f64; 4]; 4],
+    height: usize,
+    width: usize,
+    cfg: &PerceptionConfig,
+) -> Result<LiftPlan, ConfigError> {
     let grid = cfg.grid()?;
     let stride = 4;
-    let (fh, fw) = (e.height.div_ceil(stride), e.width.div_ceil(stride));
-    (0..INPUT_FRAMES * e.uav_count())
-        .map(|i| {
-            lift_plan(
-                &e.intrinsics[i],
-                &e.extrinsics[i],
-                fh,
-                fw,
-                stride,
-                &cfg.lift.bins,
-                &grid,
-                (cfg.lift.z_min_m, cfg.lift.z_max_m),
-            )
-            .map_err(|x| inv(x.to_string()))
-        })
-        .collect()
+    lift_plan(
+        intrinsics,
+        extrinsics,
+        height.div_ceil(stride),
+        width.div_ceil(stride),
+        stride,
+        &cfg.lift.bins,
+        &grid,
+        (cfg.lift.z_min_m, cfg.lift.z_max_m),
+    )
+    .map_err(|x| ConfigError::Invalid(x.to_string()))
 }
 
 /// Stacks examples (same UAVs and image size) into a [`ModelBatch`], building the lift plans

@@ -184,3 +184,18 @@ pub fn parse_npy_header(bytes: &[u8]) -> NpyHeader {
         data_offset: end,
     }
 }
+
+/// A tiny perception run folder (`config.toml` + `model.safetensors`, seeded weights) at `dir`.
+pub fn tiny_perception_run(dir: &Path, seed: u64) -> PathBuf {
+    use bhu_perception::checkpoint::save_safetensors;
+    use bhu_perception::config::PerceptionConfig;
+    std::fs::create_dir_all(dir).unwrap();
+    let text = include_str!("../../../bhu-perception/tests/data/tiny_model.toml");
+    std::fs::write(dir.join("config.toml"), text).unwrap();
+    let cfg = PerceptionConfig::from_toml(text).unwrap();
+    let model = cfg
+        .init_seeded(seed, &bhu_perception::Device::flex())
+        .unwrap();
+    save_safetensors(&model, &dir.join("model.safetensors")).unwrap();
+    dir.to_path_buf()
+}

@@ -28,6 +28,7 @@ use bhu_sparse::pipeline::{SparsifyParams, Transmitter};
 
 use super::{ActionEntry, SequenceInfo, UtilityIndex, UtilityTable};
 use crate::action::ActionSpace;
+use crate::env::OnboardReport;
 use crate::{io_err, OptError};
 
 /// Actions per temporal-decoder batch.
@@ -314,48 +315,110 @@ impl<'a> CachedStages<'a> {
                 full.images[i * 3 * plane..(i + 1) * 3 * plane].to_vec(),
             )
             .map_err(inv)?;
-            let importance = match self.job.uplink.importance {
-                bhu_perception::data::ImportanceSource::Uniform => ImportanceMap::uniform(h, w),
-                bhu_perception::data::ImportanceSource::Random => ImportanceMap::random(
-                    h,
-                    w,
-                    bhu_perception::data::random_importance_seed(&seq.scene, seq.start, i),
-                ),
-                _ => ImportanceMap::gradient(&image),
-            };
-            let total: f64 = importance.data.iter().sum();
-            let max = importance.data.iter().cloned().fold(0.0, f64::max);
-            features.push(if max > 0.0 {
-                (total / plane as f64 / max) as f32
-            } else {
-                0.0
-            });
-            let mut kept = Vec::new();
-            for &kappa in &self.job.kappas {
-                let mut tx = Transmitter::new(SparsifyParams {
-                    kappa,
-                    score: self.score,
-                    bits: self.job.uplink.bits,
-                    uav_id: self.job.cameras[slot] as u16,
-                    frame_id: (seq.start + INPUT_FRAMES - 1) as u32,
-                });
-                let packet = tx.transmit(&image, &importance).map_err(inv)?;
-                bits.push(8.0 * packet.len() as f64);
-                let s: f64 = tx
-                    .indices()
-                    .iter()
-                    .map(|&p| importance.data[p as usize])
-                    .sum();
-                kept.push(if total > 0.0 {
-                    (s / total) as f32
-                } else {
-                    kappa as f32
-                });
-            }
-            features.extend(kept);
+            let importance = onboard_importance(
+                &self.job.uplink.importance,
+                &image,
+                &seq.scene,
+                seq.start,
+                i,
+            );
+            let report = onboard_image(
+                &image,
+                &importance,
+                &self.job.kappas,
+                self.score,
+                self.job.uplink.bits,
+                self.job.cameras[slot] as u16,
+                (seq.start + INPUT_FRAMES - 1) as u32,
+            )?;
+            bits.extend(report.report.bits);
+            features.extend(report.report.features);
         }
         Ok((bits, features))
     }
+}
+
+/// The importance map S_u a UAV computes onboard for image `i` (index t·U + k) of the sequence
+/// starting at sample `start` of `scene`: the gradient baseline, all ones, or seeded noise (φ_RGB
+/// maps are not supported here).
+pub fn onboard_importance(
+    source: &bhu_perception::data::ImportanceSource,
+    image: &Image,
+    scene: &str,
+    start: usize,
+    i: usize,
+) -> ImportanceMap {
+    let (h, w) = (image.height, image.width);
+    match source {
+        bhu_perception::data::ImportanceSource::Uniform => ImportanceMap::uniform(h, w),
+        bhu_perception::data::ImportanceSource::Random => ImportanceMap::random(
+            h,
+            w,
+            bhu_perception::data::random_importance_seed(scene, start, i),
+        ),
+        _ => ImportanceMap::gradient(image),
+    }
+}
+
+/// What a UAV computes onboard for one image: its report (the image features — mean
+/// importance over its maximum, then the share of the importance kept at every κ — and its
+/// real packet bits at every κ) and the packets themselves.
+pub struct OnboardImage {
+    /// Features and bits.
+    pub report: OnboardReport,
+    /// The encoded packet at every κ.
+    pub packets: Vec<Vec<u8>>,
+}
+
+/// Sparsifies one image at every κ as the UAV sends it (see [`OnboardImage`]).
+pub fn onboard_image(
+    image: &Image,
+    importance: &ImportanceMap,
+    kappas: &[f64],
+    score: bhu_sparse::score::ScoreKind,
+    bits: u8,
+    uav_id: u16,
+    frame_id: u32,
+) -> Result<OnboardImage, OptError> {
+    let plane = image.height * image.width;
+    let total: f64 = importance.data.iter().sum();
+    let max = importance.data.iter().cloned().fold(0.0, f64::max);
+    let mut features = vec![if max > 0.0 {
+        (total / plane as f64 / max) as f32
+    } else {
+        0.0
+    }];
+    let mut sizes = Vec::with_capacity(kappas.len());
+    let mut packets = Vec::with_capacity(kappas.len());
+    for &kappa in kappas {
+        let mut tx = Transmitter::new(SparsifyParams {
+            kappa,
+            score,
+            bits,
+            uav_id,
+            frame_id,
+        });
+        let packet = tx.transmit(image, importance).map_err(inv)?;
+        sizes.push(8.0 * packet.len() as f64);
+        let s: f64 = tx
+            .indices()
+            .iter()
+            .map(|&p| importance.data[p as usize])
+            .sum();
+        features.push(if total > 0.0 {
+            (s / total) as f32
+        } else {
+            kappa as f32
+        });
+        packets.push(packet);
+    }
+    Ok(OnboardImage {
+        report: OnboardReport {
+            features,
+            bits: sizes,
+        },
+        packets,
+    })
 }
 
 /// Every UAV's BEV features alone: `[uav]` of `[3, C, H, W]`.
@@ -415,6 +478,21 @@ pub fn logits_metrics(
     flow: Tensor<5>,
     example: &Example,
 ) -> Result<Vec<(f64, f64)>, OptError> {
+    Ok(logits_accumulators(cfg, segmentation, flow, example)?
+        .iter()
+        .map(|(iou, vpq)| (iou.iou(), vpq.scores().pq))
+        .collect())
+}
+
+/// FIERY's IoU and VPQ accumulators of every batch element over t0 … t+4 (PowerBEV's
+/// post-processing of the segmentation `[B, 6, 2, H, W]` and flow), against the example's
+/// targets; they merge into the metrics of many predictions.
+pub fn logits_accumulators(
+    cfg: &PerceptionConfig,
+    segmentation: Tensor<5>,
+    flow: Tensor<5>,
+    example: &Example,
+) -> Result<Vec<(IouAccumulator, PanopticAccumulator)>, OptError> {
     let grid = cfg.grid().map_err(inv)?;
     let (rows, cols) = (grid.rows, grid.cols);
     let cells = rows * cols;
@@ -449,7 +527,7 @@ pub fn logits_metrics(
                 [OUTPUT_FRAMES - 1, rows, cols],
             )
             .map_err(inv)?;
-            Ok((iou.iou(), vpq.scores().pq))
+            Ok((iou, vpq))
         })
         .collect()
 }

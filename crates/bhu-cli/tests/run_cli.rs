@@ -1,0 +1,200 @@
+//! `bhu run` end to end on the fixture dataset with a tiny perception checkpoint: the outputs,
+//! `--perception none`, shards merged with `bhu run merge`, resume, and one-line failures that
+//! leave nothing behind.
+
+mod common;
+use common::{fails, ok, ok_json, tmp};
+use std::path::Path;
+
+/// Two UAVs on a small link, every scene of the fixture.
+const LOOP: &str = r#"
+cameras = [0, 2]
+kappas = [0.1, 0.25]
+split = "all"
+[env.link]
+uav_tx_power_dbm = -20.0
+subcarriers = 12
+symbols = 2
+uav_positions_m = [[-25.0, -25.0, 50.0], [25.0, 25.0, 50.0]]
+"#;
+
+fn setup(dir: &Path) -> (String, String, String) {
+    let data = dir.join("data");
+    bhu_scene::nuscenes::fixture::write_tiny_dataset(&data).unwrap();
+    let run = common::tiny_perception_run(&dir.join("perc"), 5);
+    let config = dir.join("loop.toml");
+    std::fs::write(&config, LOOP).unwrap();
+    (
+        data.display().to_string(),
+        run.display().to_string(),
+        config.display().to_string(),
+    )
+}
+
+fn without_timing(mut v: serde_json::Value) -> serde_json::Value {
+    v.as_object_mut().unwrap().remove("timing");
+    v
+}
+
+#[test]
+fn run_writes_its_outputs_and_shards_merge() {
+    let dir = tmp();
+    let (data, perc, config) = setup(dir.path());
+    let out = dir.path().join("out");
+    let o = out.to_str().unwrap();
+    let base = [
+        "run",
+        "--config",
+        &config,
+        "--data",
+        &data,
+        "--perception",
+        &perc,
+        "--policy",
+        "fixed:0,1@0.25",
+    ];
+    let mut args = base.to_vec();
+    args.extend(["--out", o, "--json"]);
+    let s = ok_json(&args, dir.path());
+    assert_eq!(s["frames"], 8);
+    assert_eq!(s["predictions"], 4);
+    assert_eq!(s["transmissions"], 16);
+    assert_eq!(s["policy"], "fixed:0,1@0.25");
+    for f in [
+        "run.json",
+        "frames.csv",
+        "summary.json",
+        "scenes/00000.json",
+        "scenes/00001.json",
+        "bev/00000-0002.png",
+    ] {
+        assert!(out.join(f).is_file(), "missing {f}");
+    }
+    // Shards, merged.
+    let (s0, s1) = (dir.path().join("s0"), dir.path().join("s1"));
+    for (shard, d) in [("0/2", &s0), ("1/2", &s1)] {
+        let mut a = base.to_vec();
+        a.extend(["--shard", shard, "--out", d.to_str().unwrap()]);
+        ok(&a, dir.path());
+    }
+    let m = dir.path().join("merged");
+    let merged = ok_json(
+        &[
+            "run",
+            "merge",
+            s0.to_str().unwrap(),
+            s1.to_str().unwrap(),
+            "--out",
+            m.to_str().unwrap(),
+            "--json",
+        ],
+        dir.path(),
+    );
+    assert_eq!(without_timing(merged), without_timing(s.clone()));
+    // A finished run resumes to the same summary; without --resume the folder is refused.
+    let mut again = args.clone();
+    again.push("--resume");
+    assert_eq!(
+        without_timing(ok_json(&again, dir.path())),
+        without_timing(s.clone())
+    );
+    fails(&args, dir.path(), &["not empty", "--resume"]);
+    // Link and packets only.
+    let mut none = base.to_vec();
+    none[6] = "none";
+    let n = dir.path().join("none");
+    none.extend(["--out", n.to_str().unwrap(), "--json"]);
+    let s = ok_json(&none, dir.path());
+    assert_eq!(s["predictions"], 0);
+    assert_eq!(s["frames"], 8);
+}
+
+#[test]
+fn bad_input_fails_in_one_line_and_writes_nothing() {
+    let dir = tmp();
+    let (data, perc, config) = setup(dir.path());
+    let out = dir.path().join("out");
+    let o = out.to_str().unwrap().to_string();
+    let args = |perception: &str, policy: &str, data: &str, config: &str| -> Vec<String> {
+        [
+            "run",
+            "--config",
+            config,
+            "--data",
+            data,
+            "--perception",
+            perception,
+            "--policy",
+            policy,
+            "--out",
+            &o,
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect()
+    };
+    let run = |a: Vec<String>, words: &[&str]| {
+        let refs: Vec<&str> = a.iter().map(|s| s.as_str()).collect();
+        fails(&refs, dir.path(), words);
+        assert!(!out.exists(), "{a:?} left {}", out.display());
+    };
+    run(
+        args("/nonexistent", "random", &data, &config),
+        &["no such file"],
+    );
+    run(
+        args(&perc, "fixed:0,3@0.25", &data, &config),
+        &["out of range"],
+    );
+    run(args(&perc, "bandit", &data, &config), &["unknown policy"]);
+    run(
+        args(&perc, "oracle:/nonexistent", &data, &config),
+        &["nonexistent"],
+    );
+    run(
+        args(&perc, "drl:/nonexistent", &data, &config),
+        &["nonexistent"],
+    );
+    let empty = dir.path().join("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    run(
+        args(&perc, "random", empty.to_str().unwrap(), &config),
+        &["empty"],
+    );
+    let nan = dir.path().join("nan.toml");
+    std::fs::write(&nan, format!("deadline_s = nan\n{LOOP}")).unwrap();
+    run(
+        args(&perc, "random", &data, nan.to_str().unwrap()),
+        &["deadline_s"],
+    );
+    let three = dir.path().join("three.toml");
+    std::fs::write(
+        &three,
+        LOOP.replace("cameras = [0, 2]", "cameras = [0, 1, 2]"),
+    )
+    .unwrap();
+    run(
+        args(&perc, "random", &data, three.to_str().unwrap()),
+        &["3 cameras"],
+    );
+    let mut bad_shard = args(&perc, "random", &data, &config);
+    bad_shard.extend(["--shard".into(), "2/2".into()]);
+    run(bad_shard, &["shard"]);
+    // A dataset whose scenes are too short for one 7-sample sequence.
+    let short = dir.path().join("short");
+    let o2 = bhu_scene::nuscenes::fixture::FixtureOptions {
+        samples: 5,
+        ..Default::default()
+    };
+    bhu_scene::nuscenes::fixture::write_dataset(
+        &short,
+        bhu_scene::nuscenes::DEFAULT_VERSION,
+        &bhu_scene::nuscenes::fixture::tiny_scenes(&o2),
+        o2.style,
+    )
+    .unwrap();
+    run(
+        args(&perc, "random", short.to_str().unwrap(), &config),
+        &["no scene with a full 7-sample sequence"],
+    );
+}

@@ -1,0 +1,1239 @@
+//! The loop, frame by frame, scene by scene.
+//!
+//! Frames are a scene's samples (2 Hz). At every frame t of a scene:
+//! 1. the channels of every UAV at t (`bhu_link::channel::ChannelSimulator`, drop = the scene's
+//!    ordinal in the split, frame = t within the drop's drift);
+//! 2. every UAV's onboard work on its image of t: importance map, real packets at every κ, and
+//!    the report (image features, packet bits) the BS sees in the state;
+//! 3. the policy's decision from the CSI (the slot's first `env.csi_symbols` OFDM symbols) and
+//!    the reports;
+//! 4. the uplink: each selected UAV's packet at its κ, its rate R_u under MMSE with the chosen
+//!    codewords over the whole slot, its latency D_u / (R_u·B) with the real packet bits, on time
+//!    when within `deadline_s`; a late packet is dropped or arrives ⌈latency / period⌉ frames
+//!    later ([`LatePolicy`](crate::config::LatePolicy));
+//! 5. the ground server decodes every packet that arrived; once t has two past frames and four
+//!    future ones (a 7-sample sequence with t0 = t), it predicts from the images it holds for
+//!    t−2, t−1 and t (only those take part: `BhuModel::forward_received`), and FIERY's IoU / VPQ
+//!    over t0 … t+4 and the reward of eq. `reward` (utility − λ·max latency) are measured.
+//!
+//! Every random draw is keyed by (seed, scene ordinal, frame), so results do not depend on the
+//! shard split or the thread count. Each finished scene is saved (`scenes/*.json`, atomic): a
+//! run killed at any point resumes from its last finished scene, and shards merge exactly.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use burn::tensor::activation::softmax;
+use burn::tensor::{Device, Tensor};
+use serde::{Deserialize, Serialize};
+
+use bhu_eval::iou::IouAccumulator;
+use bhu_eval::panoptic::PanopticCounts;
+use bhu_link::channel::ChannelSimulator;
+use bhu_link::codebook::Codebook;
+use bhu_link::policy::{evaluate_precoders, first_symbols};
+use bhu_opt::env::{FrameTable, OnboardReport};
+use bhu_opt::reward::{paper_bits, DataSize};
+use bhu_opt::utility::compute::{logits_accumulators, onboard_image, onboard_importance};
+use bhu_perception::config::PerceptionConfig;
+use bhu_perception::data::{
+    ExampleBuilder, ImportanceSource, UplinkConfig, INPUT_FRAMES, SEQUENCE_LENGTH,
+};
+use bhu_perception::model::{BhuModel, LiftedImage, ReceivedImage};
+use bhu_scene::nuscenes::{Dataset, Preprocess, Sequence, SequenceLoader};
+use bhu_sparse::image::Image;
+use bhu_sparse::packet::DecodeLimits;
+use bhu_sparse::pipeline::{receive_with, received_image};
+use bhu_sparse::recon::ReconParams;
+
+use crate::config::{LatePolicy, LoopConfig};
+use crate::policy::{FrameContext, LinkView, Policy};
+use crate::{inv, io_err, LoopError};
+
+/// Future frames a prediction is scored on (t+1 … t+4).
+const FUTURE_FRAMES: usize = SEQUENCE_LENGTH - INPUT_FRAMES;
+
+/// The trained perception model the ground server runs.
+pub struct Perception<'a> {
+    /// The model (plain device).
+    pub model: &'a BhuModel,
+    /// Its configuration.
+    pub cfg: &'a PerceptionConfig,
+    /// SHA-256 of its weights.
+    pub sha256: String,
+}
+
+/// What one run needs.
+pub struct LoopJob<'a> {
+    /// The configuration.
+    pub config: LoopConfig,
+    /// The dataset.
+    pub dataset: &'a Dataset,
+    /// The ground server's model; `None` runs link and packets only (no prediction, no reward).
+    pub perception: Option<Perception<'a>>,
+    /// The policy's name (`drl:RUN`, …) for the run's identity.
+    pub policy: String,
+    /// Shard `[i, n]`: scenes i, i+n, … of the split.
+    pub shard: [usize; 2],
+    /// Device of the model.
+    pub device: Device,
+}
+
+/// One UAV in one frame.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct UavRecord {
+    /// UAV slot.
+    pub uav: usize,
+    /// Line of sight to the BS.
+    pub los: bool,
+    /// Path loss + shadow fading, dB.
+    pub pathloss_db: f64,
+    /// Importance statistic of the image (mean over max).
+    pub importance: f32,
+    /// Whether the policy selected it.
+    pub selected: bool,
+    /// Its κ (selected UAVs).
+    pub kappa: Option<f64>,
+    /// Its codeword (selected UAVs).
+    pub codeword: Option<usize>,
+    /// Post-MMSE SINR over the slot, dB (selected UAVs).
+    pub sinr_db: Option<f64>,
+    /// R_u over the slot, bit/s/Hz (selected UAVs).
+    pub rate_bps_hz: Option<f64>,
+    /// The real packet, bits (selected UAVs).
+    pub packet_bits: Option<f64>,
+    /// D_u / (R_u·B), s (selected UAVs).
+    pub latency_s: Option<f64>,
+    /// Latency within the deadline (selected UAVs).
+    pub on_time: Option<bool>,
+    /// Frame of its scene from which the server holds the image (`None`: never).
+    pub arrives_at: Option<usize>,
+}
+
+/// FIERY's counts of one prediction (they add up over a run).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct MetricCounts {
+    /// IoU: vehicle pixels predicted and labelled.
+    pub iou_tp: u64,
+    /// IoU: predicted, not labelled.
+    pub iou_fp: u64,
+    /// IoU: labelled, not predicted.
+    pub iou_fn: u64,
+    /// VPQ vehicle class: matched segments.
+    pub pq_tp: u64,
+    /// VPQ: unmatched predicted segments.
+    pub pq_fp: u64,
+    /// VPQ: unmatched labelled segments.
+    pub pq_fn: u64,
+    /// VPQ: Σ IoU of the matched segments.
+    pub pq_iou_sum: f64,
+}
+
+impl MetricCounts {
+    fn add(&mut self, o: &MetricCounts) {
+        self.iou_tp += o.iou_tp;
+        self.iou_fp += o.iou_fp;
+        self.iou_fn += o.iou_fn;
+        self.pq_tp += o.pq_tp;
+        self.pq_fp += o.pq_fp;
+        self.pq_fn += o.pq_fn;
+        self.pq_iou_sum += o.pq_iou_sum;
+    }
+
+    /// IoU of these counts.
+    pub fn iou(&self) -> f64 {
+        IouAccumulator {
+            tp: self.iou_tp,
+            fp: self.iou_fp,
+            fn_: self.iou_fn,
+        }
+        .iou()
+    }
+
+    /// VPQ of these counts.
+    pub fn pq(&self) -> f64 {
+        PanopticCounts {
+            tp: self.pq_tp,
+            fp: self.pq_fp,
+            fn_: self.pq_fn,
+            iou_sum: self.pq_iou_sum,
+        }
+        .scores()
+        .pq
+    }
+}
+
+/// The prediction of a frame with t0 = t.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PredictionRecord {
+    /// Images the server held (of U·3).
+    pub images_received: usize,
+    /// IoU over t0 … t+4.
+    pub iou: f64,
+    /// VPQ over t0 … t+4.
+    pub pq: f64,
+    /// α·PQ + (1 − α)·IoU.
+    pub utility: f64,
+    /// Eq. `reward` with the frame's max latency.
+    pub reward: f64,
+    /// The counts behind IoU and VPQ.
+    pub counts: MetricCounts,
+}
+
+/// One frame.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FrameRecord {
+    /// Sample index in its scene.
+    pub sample: usize,
+    /// Sample token.
+    pub token: String,
+    /// Action index.
+    pub action: usize,
+    /// Max latency over the selected UAVs, s.
+    pub max_latency_s: f64,
+    /// Every UAV slot.
+    pub uavs: Vec<UavRecord>,
+    /// The prediction with t0 = this frame, when it has one.
+    pub prediction: Option<PredictionRecord>,
+}
+
+/// Seconds spent per stage.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct StageTimes {
+    /// Channel generation.
+    pub channel_s: f64,
+    /// Image loading, importance, packets at every κ (onboard).
+    pub onboard_s: f64,
+    /// The policy's decision.
+    pub decision_s: f64,
+    /// Link evaluation and packet decoding.
+    pub link_s: f64,
+    /// The perception model's forward.
+    pub perception_s: f64,
+    /// Post-processing and metrics.
+    pub metrics_s: f64,
+}
+
+impl StageTimes {
+    fn add(&mut self, o: &StageTimes) {
+        self.channel_s += o.channel_s;
+        self.onboard_s += o.onboard_s;
+        self.decision_s += o.decision_s;
+        self.link_s += o.link_s;
+        self.perception_s += o.perception_s;
+        self.metrics_s += o.metrics_s;
+    }
+
+    /// Total.
+    pub fn total_s(&self) -> f64 {
+        self.channel_s
+            + self.onboard_s
+            + self.decision_s
+            + self.link_s
+            + self.perception_s
+            + self.metrics_s
+    }
+}
+
+/// A finished scene (`scenes/NNNN.json`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SceneRecord {
+    /// Scene name.
+    pub scene: String,
+    /// Its ordinal in the split (the channel drop).
+    pub ordinal: usize,
+    /// Frames.
+    pub frames: Vec<FrameRecord>,
+    /// Per-frame stage times (measured; not part of the results).
+    pub times: Vec<StageTimes>,
+}
+
+/// The identity of a run (`run.json`): a resume or a shard merge must match it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RunIdentity {
+    /// The configuration as TOML.
+    pub config: String,
+    /// The policy.
+    pub policy: String,
+    /// SHA-256 of the perception weights ("none" without perception).
+    pub perception_sha256: String,
+    /// Shard `[i, n]`.
+    pub shard: [usize; 2],
+    /// The split's scenes, in order (all shards).
+    pub scenes: Vec<String>,
+}
+
+/// Percentiles of a quantity.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Spread {
+    /// Values.
+    pub count: usize,
+    /// Mean.
+    pub mean: f64,
+    /// 10th percentile (nearest rank).
+    pub p10: f64,
+    /// Median.
+    pub p50: f64,
+    /// 90th percentile.
+    pub p90: f64,
+    /// 99th percentile.
+    pub p99: f64,
+    /// Largest.
+    pub max: f64,
+}
+
+impl Spread {
+    /// Of a set of values (NaN-free; empty gives zeros).
+    pub fn of(values: &[f64]) -> Spread {
+        if values.is_empty() {
+            return Spread::default();
+        }
+        let mut v = values.to_vec();
+        v.sort_by(f64::total_cmp);
+        let rank = |p: f64| v[((p * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1];
+        Spread {
+            count: v.len(),
+            mean: v.iter().sum::<f64>() / v.len() as f64,
+            p10: rank(0.10),
+            p50: rank(0.50),
+            p90: rank(0.90),
+            p99: rank(0.99),
+            max: v[v.len() - 1],
+        }
+    }
+}
+
+/// Per-stage time per frame, ms, and the frame rate (measured on the machine that ran it).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Timing {
+    /// Frames timed.
+    pub frames: usize,
+    /// Frames per second over all stages.
+    pub frames_per_s: f64,
+    /// Mean ms per frame of each stage.
+    pub channel_ms: f64,
+    /// Onboard.
+    pub onboard_ms: f64,
+    /// Decision.
+    pub decision_ms: f64,
+    /// Link and decoding.
+    pub link_ms: f64,
+    /// Perception forward (per frame, predictions included or not).
+    pub perception_ms: f64,
+    /// Metrics.
+    pub metrics_ms: f64,
+}
+
+/// `summary.json`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Summary {
+    /// The policy.
+    pub policy: String,
+    /// Scenes.
+    pub scenes: usize,
+    /// Frames decided.
+    pub frames: usize,
+    /// Frames with a prediction.
+    pub predictions: usize,
+    /// Mean reward over the predictions.
+    pub reward: f64,
+    /// Mean utility over the predictions.
+    pub utility: f64,
+    /// IoU over all predictions (pixel counts summed).
+    pub iou: f64,
+    /// VPQ over all predictions (segment counts summed).
+    pub pq: f64,
+    /// Max latency per frame, s.
+    pub max_latency_s: Spread,
+    /// SINR of every transmission, dB.
+    pub sinr_db: Spread,
+    /// Rate of every transmission, bit/s/Hz.
+    pub rate_bps_hz: Spread,
+    /// Bits sent per frame (all selected UAVs).
+    pub bits_per_frame: Spread,
+    /// Mean number of selected UAVs.
+    pub uavs_per_frame: f64,
+    /// Mean κ of the transmissions.
+    pub kappa: f64,
+    /// Transmissions.
+    pub transmissions: usize,
+    /// Share of transmissions within the deadline.
+    pub on_time: f64,
+    /// Mean images the server held per prediction (of U·3).
+    pub images_received: f64,
+    /// How often each action was chosen, by index (actions never chosen are left out).
+    pub actions: std::collections::BTreeMap<usize, usize>,
+    /// Time (not part of the results).
+    pub timing: Timing,
+}
+
+/// The split's scenes: (name, its consecutive 7-sample sequences).
+pub fn split_scenes(
+    dataset: &Dataset,
+    config: &LoopConfig,
+) -> Result<Vec<(String, Vec<Sequence>)>, LoopError> {
+    let split = bhu_opt::utility::compute::parse_split(&config.split)?;
+    let seqs = dataset.sequences(split, SEQUENCE_LENGTH, 1).map_err(inv)?;
+    let mut scenes: Vec<(String, Vec<Sequence>)> = Vec::new();
+    for s in seqs {
+        match scenes.iter_mut().find(|(n, _)| *n == s.scene) {
+            Some((_, v)) => v.push(s),
+            None => scenes.push((s.scene.clone(), vec![s])),
+        }
+    }
+    for (name, v) in &scenes {
+        if v.iter().enumerate().any(|(i, s)| s.start != v[0].start + i) {
+            return Err(inv(format!(
+                "scene {name}: its sequences are not consecutive samples"
+            )));
+        }
+    }
+    if config.max_scenes > 0 {
+        scenes.truncate(config.max_scenes);
+    }
+    if scenes.is_empty() {
+        return Err(inv(format!(
+            "{}: the {} split has no scene with a full 7-sample sequence",
+            dataset.root().display(),
+            config.split
+        )));
+    }
+    Ok(scenes)
+}
+
+fn scene_file(out: &Path, ordinal: usize) -> PathBuf {
+    out.join("scenes").join(format!("{ordinal:05}.json"))
+}
+
+/// Runs (or resumes) the loop into `out`; `progress(done, total)` after every frame.
+pub fn run(
+    job: &LoopJob,
+    policy: &mut Policy,
+    out: &Path,
+    resume: bool,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<Summary, LoopError> {
+    let config = &job.config;
+    config.validate()?;
+    if matches!(config.uplink.importance, ImportanceSource::Network(_)) {
+        return Err(inv(
+            "the loop supports gradient, uniform and random importance maps (uplink.importance)",
+        ));
+    }
+    let [i, n] = job.shard;
+    if n == 0 || i >= n {
+        return Err(inv(format!("shard {i}/{n}: need 0 ≤ i < n")));
+    }
+    let scenes = split_scenes(job.dataset, config)?;
+    let channels = job.dataset.camera_channels();
+    if let Some(&c) = config.cameras.iter().find(|&&c| c >= channels.len()) {
+        return Err(inv(format!(
+            "camera {c} out of range: the dataset has {} cameras ({})",
+            channels.len(),
+            channels.join(", ")
+        )));
+    }
+    let identity = RunIdentity {
+        config: config.to_toml(),
+        policy: job.policy.clone(),
+        perception_sha256: job
+            .perception
+            .as_ref()
+            .map_or("none".into(), |p| p.sha256.clone()),
+        shard: job.shard,
+        scenes: scenes.iter().map(|s| s.0.clone()).collect(),
+    };
+    prepare_out(out, &identity, resume)?;
+    let mine: Vec<usize> = (0..scenes.len()).filter(|o| o % n == i).collect();
+    let mut stepper = Stepper::new(job, out)?;
+    let total: usize = mine
+        .iter()
+        .map(|&o| loop_frames(scenes[o].1.len() + SEQUENCE_LENGTH - 1))
+        .sum();
+    let mut done = 0;
+    let mut records = Vec::new();
+    for &o in &mine {
+        let path = scene_file(out, o);
+        let (name, seqs) = &scenes[o];
+        if let Some(r) = read_scene(&path)? {
+            if r.scene != *name || r.ordinal != o {
+                return Err(inv(format!(
+                    "{}: holds scene {} ({}), expected {name} ({o})",
+                    path.display(),
+                    r.scene,
+                    r.ordinal
+                )));
+            }
+            done += r.frames.len();
+            progress(done, total);
+            records.push(r);
+            continue;
+        }
+        let r = stepper.scene(o, name, seqs, policy, &mut |f| progress(done + f, total))?;
+        done += r.frames.len();
+        let bytes = serde_json::to_vec(&r).map_err(|e| io_err(&path, e))?;
+        bhu_npy::write_atomic(&path, &bytes).map_err(|e| io_err(&path, e))?;
+        records.push(r);
+    }
+    write_outputs(out, &job.policy, &records)
+}
+
+/// Frames decided in a scene of `samples` samples: all but the last four (no later prediction
+/// uses them).
+fn loop_frames(samples: usize) -> usize {
+    samples.saturating_sub(FUTURE_FRAMES)
+}
+
+fn prepare_out(out: &Path, identity: &RunIdentity, resume: bool) -> Result<(), LoopError> {
+    let id_path = out.join("run.json");
+    if resume && id_path.exists() {
+        let text = std::fs::read(&id_path).map_err(|e| io_err(&id_path, e))?;
+        let old: RunIdentity = serde_json::from_slice(&text).map_err(|e| io_err(&id_path, e))?;
+        if old != *identity {
+            return Err(inv(format!(
+                "{}: the run there has another configuration, policy, perception checkpoint, shard or scene list; use another --out",
+                out.display()
+            )));
+        }
+        return Ok(());
+    }
+    if out.exists()
+        && std::fs::read_dir(out)
+            .map_err(|e| io_err(out, e))?
+            .next()
+            .is_some()
+    {
+        return Err(inv(format!(
+            "{} is not empty: use --resume to continue the run there, or another --out",
+            out.display()
+        )));
+    }
+    std::fs::create_dir_all(out.join("scenes")).map_err(|e| io_err(out, e))?;
+    std::fs::create_dir_all(out.join("bev")).map_err(|e| io_err(out, e))?;
+    std::fs::create_dir_all(out.join("views")).map_err(|e| io_err(out, e))?;
+    let bytes = serde_json::to_vec_pretty(identity).map_err(|e| io_err(&id_path, e))?;
+    bhu_npy::write_atomic(&id_path, &bytes).map_err(|e| io_err(&id_path, e))?;
+    Ok(())
+}
+
+fn read_scene(path: &Path) -> Result<Option<SceneRecord>, LoopError> {
+    match std::fs::read(path) {
+        Ok(bytes) => serde_json::from_slice(&bytes).map(Some).map_err(|e| {
+            io_err(
+                path,
+                format!("not a scene record ({e}); delete it to rerun the scene"),
+            )
+        }),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+        Err(e) => Err(io_err(path, e)),
+    }
+}
+
+/// What the server holds of one UAV's image of one frame.
+struct Arrival {
+    image: Image,
+    mask: Vec<u8>,
+    arrives_at: usize,
+    /// Its per-image stages (bin logits, features), computed once for the three predictions.
+    lifted: Option<(Tensor<4>, Tensor<4>)>,
+}
+
+/// The per-run state that outlives scenes: simulator, codebook, builders.
+struct Stepper<'a> {
+    job: &'a LoopJob<'a>,
+    out: PathBuf,
+    sim: ChannelSimulator,
+    codebook: Codebook,
+    loader: SequenceLoader<'a>,
+    full: ExampleBuilder<'a>,
+    score: bhu_sparse::score::ScoreKind,
+    noise_var: f64,
+    bandwidth_hz: f64,
+}
+
+impl<'a> Stepper<'a> {
+    fn new(job: &'a LoopJob<'a>, out: &Path) -> Result<Self, LoopError> {
+        let c = &job.config;
+        let sim = ChannelSimulator::new(c.env.link.clone(), c.env.channel_seed)?;
+        let codebook = Codebook::for_ports(c.env.link.uav_array.ports())?;
+        let channels = job.dataset.camera_channels();
+        let names: Vec<&str> = c.cameras.iter().map(|&k| channels[k].as_str()).collect();
+        let preprocess = job
+            .dataset
+            .samples()
+            .first()
+            .and_then(|s| s.cameras.first())
+            .map(|c| Preprocess::for_original(c.width, c.height))
+            .unwrap_or_default();
+        let loader = SequenceLoader::new(job.dataset)
+            .with_preprocess(preprocess)
+            .map_err(inv)?
+            .with_channels(&names)
+            .map_err(inv)?
+            .with_cache_capacity(2 * names.len());
+        let grid = match &job.perception {
+            Some(p) => p.cfg.grid().map_err(inv)?,
+            None => bhu_scene::targets::BevGrid::LONG,
+        };
+        let full = ExampleBuilder::new(
+            job.dataset,
+            &c.cameras,
+            grid,
+            UplinkConfig {
+                kappa: 1.0,
+                ..c.uplink.clone()
+            },
+        )
+        .map_err(inv)?;
+        let score = c.uplink.validate().map_err(inv)?;
+        Ok(Self {
+            noise_var: sim.noise_var(),
+            bandwidth_hz: c.env.link.bandwidth_hz(),
+            job,
+            out: out.to_path_buf(),
+            sim,
+            codebook,
+            loader,
+            full,
+            score,
+        })
+    }
+
+    fn scene(
+        &mut self,
+        ordinal: usize,
+        name: &str,
+        seqs: &[Sequence],
+        policy: &mut Policy,
+        progress: &mut dyn FnMut(usize),
+    ) -> Result<SceneRecord, LoopError> {
+        let c = &self.job.config;
+        let space = c.space()?;
+        let u = c.cameras.len();
+        // The scene's samples: the first sequence, then each next one's last sample.
+        let mut samples: Vec<String> = seqs[0].samples.clone();
+        samples.extend(
+            seqs[1..]
+                .iter()
+                .map(|s| s.samples[SEQUENCE_LENGTH - 1].clone()),
+        );
+        let first = seqs[0].start;
+        let fpd = c.env.link.frames_per_drop;
+        let mut held: HashMap<(usize, usize), Arrival> = HashMap::new();
+        let mut frames = Vec::new();
+        let mut times = Vec::new();
+        for s in 0..loop_frames(samples.len()) {
+            let mut time = StageTimes::default();
+            // 1. Channels.
+            let t = Instant::now();
+            let fr = self.sim.frame(ordinal * fpd + (first + s) % fpd)?;
+            let csi = first_symbols(&fr.channel, c.env.csi_symbols)?;
+            time.channel_s = t.elapsed().as_secs_f64();
+            // 2. Onboard.
+            let t = Instant::now();
+            let inputs = self
+                .loader
+                .load(std::slice::from_ref(&samples[s]))
+                .map_err(inv)?;
+            let (h, w) = (inputs.height, inputs.width);
+            let mut reports = Vec::with_capacity(u);
+            let mut packets = Vec::with_capacity(u);
+            let mut importance_stat = Vec::with_capacity(u);
+            let mut originals = Vec::with_capacity(u);
+            for slot in 0..u {
+                let data: Vec<f32> = inputs
+                    .image(0, slot)
+                    .iter()
+                    .map(|&v| v as f32 / 255.0)
+                    .collect();
+                let image = Image::new(3, h, w, data).map_err(inv)?;
+                // The sequence with t0 = this frame starts two samples earlier.
+                let i = (INPUT_FRAMES - 1) * u + slot;
+                let start = (first + s).wrapping_sub(INPUT_FRAMES - 1);
+                let importance = onboard_importance(&c.uplink.importance, &image, name, start, i);
+                let mut onboard = onboard_image(
+                    &image,
+                    &importance,
+                    &c.kappas,
+                    self.score,
+                    c.uplink.bits,
+                    c.cameras[slot] as u16,
+                    (first + s) as u32,
+                )?;
+                if c.env.reward.data_size == DataSize::Paper {
+                    for (b, &kappa) in onboard.report.bits.iter_mut().zip(&c.kappas) {
+                        *b = paper_bits(kappa, w, h, 3, c.uplink.bits as u32);
+                    }
+                }
+                importance_stat.push(onboard.report.features[0]);
+                reports.push(OnboardReport {
+                    features: onboard.report.features,
+                    bits: onboard.report.bits,
+                });
+                packets.push(std::mem::take(&mut onboard.packets));
+                originals.push(image);
+            }
+            let table = FrameTable::observed(s, s, csi, &self.codebook, self.noise_var, &reports);
+            time.onboard_s = t.elapsed().as_secs_f64();
+            // 3. Decision.
+            let t = Instant::now();
+            let row_token = &samples[(s).max(INPUT_FRAMES - 1)];
+            let link = LinkView {
+                space: &space,
+                codebook: &self.codebook,
+                noise_var: self.noise_var,
+                bandwidth_hz: self.bandwidth_hz,
+                reward: &c.env.reward,
+            };
+            let decision = policy.decide(
+                table,
+                &link,
+                &FrameContext {
+                    row_token,
+                    key: [ordinal as u64, s as u64],
+                    seed: c.seed,
+                },
+            )?;
+            time.decision_s = t.elapsed().as_secs_f64();
+            // 4. Uplink with the real packets, over the whole slot.
+            let t = Instant::now();
+            let action = space.action(decision.action)?;
+            if decision.codewords.len() != action.uavs.len()
+                || decision
+                    .codewords
+                    .iter()
+                    .any(|&cw| cw >= self.codebook.len())
+            {
+                return Err(inv(format!(
+                    "the policy gave codewords {:?} for UAVs {:?}",
+                    decision.codewords, action.uavs
+                )));
+            }
+            let real_bits: Vec<f64> = action
+                .uavs
+                .iter()
+                .zip(&action.levels)
+                .map(|(&uav, &l)| 8.0 * packets[uav][l].len() as f64)
+                .collect();
+            let outcome = evaluate_precoders(
+                &fr.channel,
+                &self.codebook,
+                &action.uavs,
+                &decision.codewords,
+                &real_bits,
+                self.noise_var,
+                self.bandwidth_hz,
+            )?;
+            let mut uavs: Vec<UavRecord> = (0..u)
+                .map(|slot| UavRecord {
+                    uav: slot,
+                    los: fr.large_scale[slot].los,
+                    pathloss_db: fr.large_scale[slot].pathloss_db
+                        + fr.large_scale[slot].shadow_fading_db,
+                    importance: importance_stat[slot],
+                    selected: false,
+                    kappa: None,
+                    codeword: None,
+                    sinr_db: None,
+                    rate_bps_hz: None,
+                    packet_bits: None,
+                    latency_s: None,
+                    on_time: None,
+                    arrives_at: None,
+                })
+                .collect();
+            for (j, (&uav, &l)) in action.uavs.iter().zip(&action.levels).enumerate() {
+                let latency = outcome.latencies_s[j];
+                let on_time = latency <= c.deadline_s;
+                let arrives_at = if on_time {
+                    Some(s)
+                } else {
+                    match c.late {
+                        LatePolicy::Drop => None,
+                        LatePolicy::Delay if latency.is_finite() => {
+                            let late = (latency / c.frame_period_s).ceil().max(1.0);
+                            Some(s + late.min(1e6) as usize)
+                        }
+                        LatePolicy::Delay => None,
+                    }
+                };
+                // The server decodes and reconstructs every packet (the report shows them);
+                // what arrives in time for a prediction is kept for it.
+                let (recon, packet) = receive_with(
+                    &packets[uav][l],
+                    &ReconParams::default(),
+                    &DecodeLimits::default(),
+                )
+                .map_err(inv)?;
+                let stem = format!("{ordinal:05}-{s:04}-u{uav}");
+                write_view_jpeg(
+                    &self.out.join("views").join(format!("{stem}-sent.jpg")),
+                    &originals[uav],
+                    Some(&packet.indices),
+                )?;
+                write_view_jpeg(
+                    &self.out.join("views").join(format!("{stem}-recon.jpg")),
+                    &recon,
+                    None,
+                )?;
+                if let Some(at) = arrives_at.filter(|&at| at < s + INPUT_FRAMES) {
+                    let (image, mask) = received_image(&packet);
+                    held.insert(
+                        (s, uav),
+                        Arrival {
+                            image,
+                            mask,
+                            arrives_at: at,
+                            lifted: None,
+                        },
+                    );
+                }
+                let r = &mut uavs[uav];
+                r.selected = true;
+                r.kappa = Some(c.kappas[l]);
+                r.codeword = Some(decision.codewords[j]);
+                r.sinr_db = Some(outcome.sinr_db[j]);
+                r.rate_bps_hz = Some(outcome.rates[j]);
+                r.packet_bits = Some(real_bits[j]);
+                r.latency_s = Some(latency);
+                r.on_time = Some(on_time);
+                r.arrives_at = arrives_at;
+            }
+            let max_latency_s = outcome.max_latency_s();
+            time.link_s = t.elapsed().as_secs_f64();
+            // 5. Prediction with t0 = s.
+            let prediction = match (&self.job.perception, s >= INPUT_FRAMES - 1) {
+                (Some(p), true) => {
+                    let seq = &seqs[s - (INPUT_FRAMES - 1)];
+                    let picture = self
+                        .out
+                        .join("bev")
+                        .join(format!("{ordinal:05}-{s:04}.png"));
+                    Some(self.predict(p, seq, s, &mut held, max_latency_s, &picture, &mut time)?)
+                }
+                _ => None,
+            };
+            held.retain(|&(sample, _), _| sample + INPUT_FRAMES > s + 1);
+            frames.push(FrameRecord {
+                sample: s,
+                token: samples[s].clone(),
+                action: decision.action,
+                max_latency_s,
+                uavs,
+                prediction,
+            });
+            times.push(time);
+            progress(frames.len());
+        }
+        Ok(SceneRecord {
+            scene: name.to_string(),
+            ordinal,
+            frames,
+            times,
+        })
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn predict(
+        &mut self,
+        p: &Perception,
+        seq: &Sequence,
+        s: usize,
+        held: &mut HashMap<(usize, usize), Arrival>,
+        max_latency_s: f64,
+        picture: &Path,
+        time: &mut StageTimes,
+    ) -> Result<PredictionRecord, LoopError> {
+        let t = Instant::now();
+        let c = &self.job.config;
+        let u = c.cameras.len();
+        let example = self.full.build(seq).map_err(inv)?;
+        // The held images of t−2 … t0 (in frame, slot order); new ones through the image stages.
+        let mut keys = Vec::new();
+        for frame in 0..INPUT_FRAMES {
+            let sample = s + frame + 1 - INPUT_FRAMES;
+            for slot in 0..u {
+                if held.get(&(sample, slot)).is_some_and(|a| a.arrives_at <= s) {
+                    keys.push((frame, sample, slot));
+                }
+            }
+        }
+        let fresh: Vec<(usize, usize)> = keys
+            .iter()
+            .filter(|(_, sample, slot)| held[&(*sample, *slot)].lifted.is_none())
+            .map(|&(_, sample, slot)| (sample, slot))
+            .collect();
+        let new_images: Vec<ReceivedImage> = fresh
+            .iter()
+            .map(|key| {
+                let a = &held[key];
+                ReceivedImage {
+                    image: a.image.clone(),
+                    mask: a.mask.clone(),
+                    uav: c.cameras[key.1],
+                    frame: 0,
+                    intrinsics: [[0.0; 3]; 3],
+                    extrinsics: [[0.0; 4]; 4],
+                }
+            })
+            .collect();
+        let lifted_new = p
+            .model
+            .lift_received(&new_images, example.height, example.width)
+            .map_err(inv)?;
+        for (key, l) in fresh.iter().zip(lifted_new) {
+            if let Some(a) = held.get_mut(key) {
+                a.lifted = Some((l.bin_logits, l.features));
+            }
+        }
+        let mut lifted = Vec::with_capacity(keys.len());
+        for &(frame, sample, slot) in &keys {
+            let (bin_logits, features) = held[&(sample, slot)]
+                .lifted
+                .clone()
+                .ok_or_else(|| inv("an image without its lifted features"))?;
+            lifted.push(LiftedImage {
+                bin_logits,
+                features,
+                frame,
+                intrinsics: example.intrinsics[frame * u + slot],
+                extrinsics: example.extrinsics[frame * u + slot],
+            });
+        }
+        let out = p
+            .model
+            .predict_lifted(
+                p.cfg,
+                &lifted,
+                example.height,
+                example.width,
+                &self.job.device,
+            )
+            .map_err(inv)?;
+        time.perception_s = t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        let grid = p.cfg.grid().map_err(inv)?;
+        let predicted = present_foreground(out.segmentation.clone());
+        let cells = grid.rows * grid.cols;
+        let truth: Vec<bool> = example.targets.segmentation[cells..2 * cells]
+            .iter()
+            .map(|&v| v == 1)
+            .collect();
+        write_bev_png(picture, &predicted, &truth, grid.rows, grid.cols)?;
+        let (iou, vpq) = logits_accumulators(p.cfg, out.segmentation, out.flow, &example)?
+            .into_iter()
+            .next()
+            .ok_or_else(|| inv("no metrics"))?;
+        let counts = MetricCounts {
+            iou_tp: iou.tp,
+            iou_fp: iou.fp,
+            iou_fn: iou.fn_,
+            pq_tp: vpq.vehicles.tp,
+            pq_fp: vpq.vehicles.fp,
+            pq_fn: vpq.vehicles.fn_,
+            pq_iou_sum: vpq.vehicles.iou_sum,
+        };
+        let (iou, pq) = (counts.iou(), counts.pq());
+        let r = &c.env.reward;
+        time.metrics_s = t.elapsed().as_secs_f64();
+        Ok(PredictionRecord {
+            images_received: lifted.len(),
+            iou,
+            pq,
+            utility: r.utility(iou, pq),
+            reward: r.reward(iou, pq, max_latency_s),
+            counts,
+        })
+    }
+}
+
+/// The summary of scene records (in any order: they are sorted by ordinal).
+pub fn summarise(policy: &str, records: &[SceneRecord]) -> Summary {
+    let mut records: Vec<&SceneRecord> = records.iter().collect();
+    records.sort_by_key(|r| r.ordinal);
+    let frames: Vec<&FrameRecord> = records.iter().flat_map(|r| &r.frames).collect();
+    let preds: Vec<&PredictionRecord> = frames
+        .iter()
+        .filter_map(|f| f.prediction.as_ref())
+        .collect();
+    let tx: Vec<&UavRecord> = frames
+        .iter()
+        .flat_map(|f| &f.uavs)
+        .filter(|u| u.selected)
+        .collect();
+    let mut counts = MetricCounts::default();
+    preds.iter().for_each(|p| counts.add(&p.counts));
+    let mean = |v: &[f64]| {
+        if v.is_empty() {
+            0.0
+        } else {
+            v.iter().sum::<f64>() / v.len() as f64
+        }
+    };
+    let mut times = StageTimes::default();
+    records
+        .iter()
+        .flat_map(|r| &r.times)
+        .for_each(|t| times.add(t));
+    let nf = frames.len().max(1) as f64;
+    let mut actions = std::collections::BTreeMap::new();
+    for f in &frames {
+        *actions.entry(f.action).or_insert(0) += 1;
+    }
+    Summary {
+        policy: policy.to_string(),
+        scenes: records.len(),
+        frames: frames.len(),
+        predictions: preds.len(),
+        reward: mean(&preds.iter().map(|p| p.reward).collect::<Vec<_>>()),
+        utility: mean(&preds.iter().map(|p| p.utility).collect::<Vec<_>>()),
+        iou: counts.iou(),
+        pq: counts.pq(),
+        max_latency_s: Spread::of(&frames.iter().map(|f| f.max_latency_s).collect::<Vec<_>>()),
+        sinr_db: Spread::of(&tx.iter().filter_map(|u| u.sinr_db).collect::<Vec<_>>()),
+        rate_bps_hz: Spread::of(&tx.iter().filter_map(|u| u.rate_bps_hz).collect::<Vec<_>>()),
+        bits_per_frame: Spread::of(
+            &frames
+                .iter()
+                .map(|f| f.uavs.iter().filter_map(|u| u.packet_bits).sum::<f64>())
+                .collect::<Vec<_>>(),
+        ),
+        uavs_per_frame: tx.len() as f64 / nf,
+        kappa: mean(&tx.iter().filter_map(|u| u.kappa).collect::<Vec<_>>()),
+        transmissions: tx.len(),
+        on_time: mean(
+            &tx.iter()
+                .map(|u| if u.on_time == Some(true) { 1.0 } else { 0.0 })
+                .collect::<Vec<_>>(),
+        ),
+        images_received: mean(
+            &preds
+                .iter()
+                .map(|p| p.images_received as f64)
+                .collect::<Vec<_>>(),
+        ),
+        actions,
+        timing: Timing {
+            frames: frames.len(),
+            frames_per_s: if times.total_s() > 0.0 {
+                frames.len() as f64 / times.total_s()
+            } else {
+                0.0
+            },
+            channel_ms: 1e3 * times.channel_s / nf,
+            onboard_ms: 1e3 * times.onboard_s / nf,
+            decision_ms: 1e3 * times.decision_s / nf,
+            link_ms: 1e3 * times.link_s / nf,
+            perception_ms: 1e3 * times.perception_s / nf,
+            metrics_ms: 1e3 * times.metrics_s / nf,
+        },
+    }
+}
+
+fn opt(v: Option<f64>) -> String {
+    v.map_or(String::new(), |x| format!("{x}"))
+}
+
+/// `frames.csv`: one row per frame and UAV slot.
+pub fn frames_csv(records: &[SceneRecord]) -> String {
+    let mut records: Vec<&SceneRecord> = records.iter().collect();
+    records.sort_by_key(|r| r.ordinal);
+    let mut s = String::from(
+        "scene,sample,token,action,uav,los,pathloss_db,importance,selected,kappa,codeword,sinr_db,rate_bps_hz,packet_bits,latency_s,on_time,arrives_at,max_latency_s,images_received,iou,pq,utility,reward,decision_ms\n",
+    );
+    for r in records {
+        for (f, t) in r.frames.iter().zip(&r.times) {
+            for u in &f.uavs {
+                let p = f.prediction.as_ref();
+                s.push_str(&format!(
+                    "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{:.3}\n",
+                    r.scene,
+                    f.sample,
+                    f.token,
+                    f.action,
+                    u.uav,
+                    u.los as u8,
+                    u.pathloss_db,
+                    u.importance,
+                    u.selected as u8,
+                    opt(u.kappa),
+                    u.codeword.map_or(String::new(), |c| c.to_string()),
+                    opt(u.sinr_db),
+                    opt(u.rate_bps_hz),
+                    opt(u.packet_bits),
+                    opt(u.latency_s),
+                    u.on_time.map_or(String::new(), |o| (o as u8).to_string()),
+                    u.arrives_at.map_or(String::new(), |a| a.to_string()),
+                    f.max_latency_s,
+                    p.map_or(String::new(), |p| p.images_received.to_string()),
+                    opt(p.map(|p| p.iou)),
+                    opt(p.map(|p| p.pq)),
+                    opt(p.map(|p| p.utility)),
+                    opt(p.map(|p| p.reward)),
+                    1e3 * t.decision_s
+                ));
+            }
+        }
+    }
+    s
+}
+
+fn write_outputs(out: &Path, policy: &str, records: &[SceneRecord]) -> Result<Summary, LoopError> {
+    let summary = summarise(policy, records);
+    let csv = out.join("frames.csv");
+    bhu_npy::write_atomic(&csv, frames_csv(records).as_bytes()).map_err(|e| io_err(&csv, e))?;
+    let path = out.join("summary.json");
+    let bytes = serde_json::to_vec_pretty(&summary).map_err(|e| io_err(&path, e))?;
+    bhu_npy::write_atomic(&path, &bytes).map_err(|e| io_err(&path, e))?;
+    Ok(summary)
+}
+
+/// Merges the shards of one run (every shard of `[i, n]` once, all finished) into `out`.
+pub fn merge(shards: &[PathBuf], out: &Path) -> Result<Summary, LoopError> {
+    let mut ids = Vec::new();
+    for dir in shards {
+        let p = dir.join("run.json");
+        let text = std::fs::read(&p).map_err(|e| io_err(&p, e))?;
+        let id: RunIdentity = serde_json::from_slice(&text).map_err(|e| io_err(&p, e))?;
+        ids.push(id);
+    }
+    let first = ids.first().ok_or_else(|| inv("no shard to merge"))?.clone();
+    let n = first.shard[1];
+    let mut seen = vec![false; n];
+    for (dir, id) in shards.iter().zip(&ids) {
+        let same = RunIdentity {
+            shard: first.shard,
+            ..id.clone()
+        };
+        if same != first || id.shard[1] != n {
+            return Err(inv(format!(
+                "{}: another run (configuration, policy, checkpoint or shard count differ)",
+                dir.display()
+            )));
+        }
+        if std::mem::replace(&mut seen[id.shard[0]], true) {
+            return Err(inv(format!("shard {}/{n} given twice", id.shard[0])));
+        }
+    }
+    if let Some(missing) = seen.iter().position(|s| !s) {
+        return Err(inv(format!("shard {missing}/{n} is missing")));
+    }
+    let mut records = Vec::new();
+    for (dir, id) in shards.iter().zip(&ids) {
+        for o in (0..first.scenes.len()).filter(|o| o % n == id.shard[0]) {
+            let r = read_scene(&scene_file(dir, o))?.ok_or_else(|| {
+                inv(format!(
+                    "{}: scene {} is not finished (resume that shard first)",
+                    dir.display(),
+                    first.scenes[o]
+                ))
+            })?;
+            records.push(r);
+        }
+    }
+    let identity = RunIdentity {
+        shard: [0, 1],
+        ..first.clone()
+    };
+    prepare_out(out, &identity, false)?;
+    for r in &records {
+        let path = scene_file(out, r.ordinal);
+        let bytes = serde_json::to_vec(r).map_err(|e| io_err(&path, e))?;
+        bhu_npy::write_atomic(&path, &bytes).map_err(|e| io_err(&path, e))?;
+    }
+    write_outputs(out, &first.policy, &records)
+}
+
+/// Softmax foreground of the present frame t0 of a segmentation `[1, 6, 2, H, W]`.
+pub fn present_foreground(segmentation: Tensor<5>) -> Vec<bool> {
+    softmax(segmentation, 2)
+        .narrow(1, 1, 1)
+        .narrow(2, 1, 1)
+        .into_data()
+        .try_into_vec::<f32>()
+        .unwrap_or_default()
+        .iter()
+        .map(|&p| p > 0.5)
+        .collect()
+}
+
+/// Colours of the BEV pictures: ground truth gold, prediction blue, both white.
+const TRUTH_RGB: [u8; 3] = [230, 180, 40];
+const PREDICTED_RGB: [u8; 3] = [50, 110, 240];
+const BOTH_RGB: [u8; 3] = [235, 235, 235];
+const EMPTY_RGB: [u8; 3] = [28, 28, 32];
+
+/// The BEV of t0 as a PNG (row 0 at the top, as the grid is stored).
+pub fn write_bev_png(
+    path: &Path,
+    predicted: &[bool],
+    truth: &[bool],
+    rows: usize,
+    cols: usize,
+) -> Result<(), LoopError> {
+    use image::ImageEncoder;
+    if predicted.len() != rows * cols || truth.len() != rows * cols {
+        return Err(inv("BEV picture: masks do not match the grid"));
+    }
+    let mut rgb = Vec::with_capacity(3 * rows * cols);
+    for (&p, &t) in predicted.iter().zip(truth) {
+        rgb.extend_from_slice(match (p, t) {
+            (true, true) => &BOTH_RGB,
+            (true, false) => &PREDICTED_RGB,
+            (false, true) => &TRUTH_RGB,
+            (false, false) => &EMPTY_RGB,
+        });
+    }
+    let mut bytes = Vec::new();
+    image::codecs::png::PngEncoder::new(&mut bytes)
+        .write_image(&rgb, cols as u32, rows as u32, image::ColorType::Rgb8)
+        .map_err(|e| io_err(path, e))?;
+    bhu_npy::write_atomic(path, &bytes).map_err(|e| io_err(path, e))
+}
+
+/// Brightness of the pixels a UAV did not send, in its view picture.
+const UNSENT_BRIGHTNESS: f32 = 0.3;
+/// JPEG quality of the view pictures.
+const VIEW_JPEG_QUALITY: u8 = 80;
+
+/// A half-resolution JPEG of an image (2×2 means). With `sent`, the pixels not in it are dimmed:
+/// what the UAV saw, with what it sent at full brightness.
+pub fn write_view_jpeg(path: &Path, image: &Image, sent: Option<&[u32]>) -> Result<(), LoopError> {
+    let (h, w) = (image.height, image.width);
+    let plane = h * w;
+    if image.channels != 3 || plane == 0 {
+        return Err(inv("view picture: not an RGB image"));
+    }
+    let mut gain = vec![1f32; plane];
+    if let Some(indices) = sent {
+        gain.iter_mut().for_each(|g| *g = UNSENT_BRIGHTNESS);
+        for &p in indices {
+            if let Some(g) = gain.get_mut(p as usize) {
+                *g = 1.0;
+            }
+        }
+    }
+    let (oh, ow) = (h.div_ceil(2), w.div_ceil(2));
+    let mut rgb = Vec::with_capacity(3 * oh * ow);
+    for y in 0..oh {
+        for x in 0..ow {
+            for c in 0..3 {
+                let (mut sum, mut n) = (0f32, 0f32);
+                for yy in 2 * y..(2 * y + 2).min(h) {
+                    for xx in 2 * x..(2 * x + 2).min(w) {
+                        let p = yy * w + xx;
+                        sum += image.data[c * plane + p] * gain[p];
+                        n += 1.0;
+                    }
+                }
+                rgb.push((255.0 * sum / n).round().clamp(0.0, 255.0) as u8);
+            }
+        }
+    }
+    let mut bytes = Vec::new();
+    image::codecs::jpeg::JpegEncoder::new_with_quality(&mut bytes, VIEW_JPEG_QUALITY)
+        .encode(&rgb, ow as u32, oh as u32, image::ColorType::Rgb8)
+        .map_err(|e| io_err(path, e))?;
+    bhu_npy::write_atomic(path, &bytes).map_err(|e| io_err(path, e))
+}
