@@ -11,6 +11,9 @@ use bhu_loop::policy::{run_table, Policy, PolicySpec};
 use bhu_loop::run::{merge, run, LoopJob, Perception, Summary};
 use bhu_opt::utility::compute::sha256_file;
 use bhu_opt::utility::parse_shard;
+use bhu_perception::config::PerceptionConfig;
+use bhu_perception::model::BhuModel;
+use bhu_perception::Device;
 use bhu_scene::nuscenes::Dataset;
 
 use crate::output::progress;
@@ -89,37 +92,64 @@ pub fn run_cmd(a: &RunArgs) -> Result<()> {
             crate::train::load_perception(Path::new(perception), None, None, &device)?;
         Some((cfg, model, sha256_file(&weights)?))
     };
-    let space = config.space()?;
-    let mut policy = Policy::load(
+    let s = run_with_progress(
+        config,
+        &dataset,
+        loaded.as_ref(),
         &spec,
-        &space,
+        parse_shard(&a.shard)?,
+        device,
+        out,
+        a.resume,
+    )?;
+    print_summary(&s, out, a.json)
+}
+
+/// A loaded perception run: its configuration, the model and the weights' SHA-256.
+pub type LoadedPerception = (PerceptionConfig, BhuModel, String);
+
+/// Loads the policy for `config` and runs (or resumes) the loop into `out` with a progress bar.
+#[allow(clippy::too_many_arguments)]
+pub fn run_with_progress(
+    config: LoopConfig,
+    dataset: &Dataset,
+    perception: Option<&LoadedPerception>,
+    spec: &PolicySpec,
+    shard: [usize; 2],
+    device: Device,
+    out: &Path,
+    resume: bool,
+) -> Result<Summary> {
+    let mut policy = Policy::load(
+        spec,
+        &config.space()?,
         &config.cameras,
         &config.env,
-        loaded.as_ref().map(|l| l.2.as_str()),
+        perception.map(|l| l.2.as_str()),
         &device,
     )?;
     let job = LoopJob {
         config,
-        dataset: &dataset,
-        perception: loaded.as_ref().map(|(cfg, model, sha)| Perception {
+        dataset,
+        perception: perception.map(|(cfg, model, sha)| Perception {
             model,
             cfg,
             sha256: sha.clone(),
         }),
         policy: spec.to_string(),
-        shard: parse_shard(&a.shard)?,
+        shard,
         device,
     };
     if job.perception.is_none() {
-        eprintln!("--perception none: the loop reports link and packet figures only (no prediction, no reward)");
+        eprintln!("no perception model: the loop reports link and packet figures only (no prediction, no reward)");
     }
     let bar = progress(0, "frames");
-    let s = run(&job, &mut policy, out, a.resume, &mut |d, t| {
+    let s = run(&job, &mut policy, out, resume, &mut |d, t| {
         bar.set_length(t as u64);
         bar.set_position(d as u64);
     })?;
     bar.finish_and_clear();
-    print_summary(&s, out, a.json)
+    Ok(s)
 }
 
 /// The configuration: the file, or the defaults (for `drl:RUN` with the run's environment,

@@ -1,10 +1,11 @@
-//! `bhu demo`: the end-to-end demonstration on built-in defaults. Each issue adds its stage here:
-//! a synthetic scene set, the link layer, then Top-K sparsification of the rendered UAV images.
+//! `bhu demo`: the end-to-end demonstration on built-in defaults: a synthetic scene, the link
+//! layer, Top-K sparsification of the rendered UAV images, then the closed loop with the shipped
+//! perception checkpoint and DRL agent, and its HTML report.
 
 use crate::link::{simulate, ObjectiveName, SimulateArgs, DEFAULT_BITS_PER_UAV};
 use anyhow::{Context, Result};
 use clap::Args;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 #[derive(Args, Debug)]
 pub struct DemoArgs {
@@ -17,6 +18,18 @@ pub struct DemoArgs {
     /// Run seed.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Folder of the shipped checkpoints (perception-nano/, agent-l03/). Default: the
+    /// repository's checkpoints/.
+    #[arg(long)]
+    checkpoints: Option<PathBuf>,
+}
+
+/// Samples of the demo's scene: 12 key frames give the loop 8 decided frames and 6 predictions.
+const LOOP_SAMPLES: usize = 12;
+
+/// The repository's shipped checkpoints.
+fn default_checkpoints() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../checkpoints")
 }
 
 pub fn run(a: &DemoArgs) -> Result<()> {
@@ -86,20 +99,141 @@ pub fn run(a: &DemoArgs) -> Result<()> {
         s.elapsed_s,
         link_dir.display()
     );
-    sparse_stage(a, &s, &dataset)
+    sparse_stage(a, &s, &dataset)?;
+    loop_stage(a, &dataset)
+}
+
+/// Stage 3: the closed loop on the demo's scene with the shipped checkpoints (or, without them,
+/// the link and packets only), then its report.
+fn loop_stage(a: &DemoArgs, dataset: &Path) -> Result<()> {
+    use bhu_loop::config::LoopConfig;
+    use bhu_loop::policy::{run_table, PolicySpec};
+    let root = a.checkpoints.clone().unwrap_or_else(default_checkpoints);
+    let root = root.canonicalize().unwrap_or(root);
+    let (perception_dir, agent_dir) = (root.join("perception-nano"), root.join("agent-l03"));
+    let ds = bhu_scene::nuscenes::Dataset::open(dataset)?;
+    let device = bhu_perception::Device::flex();
+    let shipped = perception_dir.join("model.safetensors").is_file()
+        && agent_dir.join("q.safetensors").is_file();
+    let mut config = LoopConfig {
+        split: "all".into(),
+        seed: a.seed,
+        ..LoopConfig::default()
+    };
+    let loaded = if shipped {
+        let (cfg, model, weights) =
+            crate::train::load_perception(&perception_dir, None, None, &device)?;
+        let agent_cfg = bhu_opt::agent::OptConfig::from_file(&agent_dir.join("config.toml"))?;
+        let table = run_table(&agent_dir)?;
+        config.env = agent_cfg.env;
+        config.cameras = table.index.cameras.clone();
+        config.kappas = table.index.space.kappas.clone();
+        Some((
+            cfg,
+            model,
+            bhu_opt::utility::compute::sha256_file(&weights)?,
+        ))
+    } else {
+        println!(
+            "\nThe closed loop: no shipped checkpoints in {} — it runs with every UAV at κ = 0.25 and reports link and packet figures only.",
+            root.display()
+        );
+        None
+    };
+    let spec: PolicySpec = if shipped {
+        PolicySpec::Drl(agent_dir.clone())
+    } else {
+        PolicySpec::Fixed("0,1,2,3@0.25".into())
+    };
+    if shipped {
+        println!(
+            "\nThe closed loop: every frame the shipped DRL agent ({}) picks the UAVs, κ and precoders from the CSI and the UAVs' reports;",
+            agent_dir.display()
+        );
+        println!("the UAVs send real Top-K packets at the achieved MMSE rates (deadline 0.5 s), and the ground server predicts the BEV");
+        println!(
+            "now and 2 s ahead with the shipped perception model ({}) from the images it received.",
+            perception_dir.display()
+        );
+    }
+    let out = a.out.join("loop");
+    if out.exists() {
+        std::fs::remove_dir_all(&out).with_context(|| format!("clearing {}", out.display()))?;
+    }
+    let summary = crate::closed_loop::run_with_progress(
+        config,
+        &ds,
+        loaded.as_ref(),
+        &spec,
+        [0, 1],
+        device,
+        &out,
+        false,
+    )?;
+    let scene: bhu_loop::run::SceneRecord =
+        serde_json::from_slice(&std::fs::read(out.join("scenes/00000.json"))?)?;
+    println!(
+        "  {:>5} {:>14} {:>11} {:>9} {:>9} {:>8} {:>8} {:>8}",
+        "frame", "UAVs", "κ", "bits kb", "lat. ms", "IoU", "VPQ", "reward"
+    );
+    for f in &scene.frames {
+        let sel: Vec<_> = f.uavs.iter().filter(|u| u.selected).collect();
+        let p = f.prediction.as_ref();
+        let cell = |v: Option<f64>| v.map_or("–".to_string(), |x| format!("{x:.4}"));
+        println!(
+            "  {:>5} {:>14} {:>11} {:>9.1} {:>9.1} {:>8} {:>8} {:>8}",
+            f.sample,
+            format!("{:?}", sel.iter().map(|u| u.uav).collect::<Vec<_>>()),
+            sel.iter()
+                .map(|u| format!("{}", u.kappa.unwrap_or(0.0)))
+                .collect::<Vec<_>>()
+                .join(","),
+            sel.iter().filter_map(|u| u.packet_bits).sum::<f64>() / 1e3,
+            1e3 * f.max_latency_s,
+            cell(p.map(|p| p.iou)),
+            cell(p.map(|p| p.pq)),
+            cell(p.map(|p| p.reward)),
+        );
+    }
+    if summary.predictions > 0 {
+        println!(
+            "  over the run: IoU {:.4}, VPQ {:.4}, mean reward {:.4}, {:.1} % of packets on time",
+            summary.iou,
+            summary.pq,
+            summary.reward,
+            100.0 * summary.on_time
+        );
+    }
+    let t = &summary.timing;
+    println!(
+        "  {:.2} frames/s (channel {:.0} ms, onboard {:.0} ms, decision {:.1} ms, link {:.0} ms, perception {:.0} ms, metrics {:.0} ms per frame)",
+        t.frames_per_s, t.channel_ms, t.onboard_ms, t.decision_ms, t.link_ms, t.perception_ms, t.metrics_ms
+    );
+    let html = a.out.join("report.html");
+    let r = bhu_loop::report::write_report(&out, &html)?;
+    println!(
+        "Wrote {}/{{frames.csv, summary.json, bev/, views/}}
+
+Report: {} ({} frames, {:.1} MB, self-contained)",
+        out.display(),
+        html.display(),
+        r.frames,
+        r.bytes as f64 / 1e6
+    );
+    Ok(())
 }
 
 /// Stage 1: a small synthetic scene set (one scene, 4 UAVs at 50 m, 1600×900, at least 7 key
 /// frames so that one full BEV sequence exists), its summary, one picture and one BEV target set.
 fn scene_stage(a: &DemoArgs) -> Result<PathBuf> {
     let dir = a.out.join("scene");
-    let samples = a.frames.max(7);
-    println!("bhu demo — scenes: 1 procedural traffic scene, {samples} key frames at 2 Hz, 4 UAVs at 50 m, 1600×900 images (nuScenes format)");
+    let samples = a.frames.max(LOOP_SAMPLES);
+    println!("bhu demo — scenes: 1 procedural traffic scene, {samples} key frames at 2 Hz, 4 UAVs at 50 m, 480×270 images (nuScenes format, as the shipped model's training set)");
     let stats = crate::scene::generate(&crate::scene::GenerateArgs {
         scenes: 1,
         samples_per_scene: samples,
         out: dir.join("dataset"),
-        resolution: "1600x900".into(),
+        resolution: "480x270".into(),
         seed: a.seed,
         uavs: 4,
         hfov_deg: 90.0,

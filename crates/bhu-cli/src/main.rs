@@ -36,8 +36,9 @@ struct Cli {
 enum Command {
     /// Run the end-to-end demonstration on built-in defaults: the link layer (4 UAVs at 50 m, one BS,
     /// a few frames of TR 38.901 UMa-AV channels, exact precoder search, rates, latencies, bounds),
-    /// then Top-K sparsification of every UAV image sent at that link's throughput. Writes its
-    /// tables, images and plots to --out.
+    /// then Top-K sparsification of every UAV image sent at that link's throughput, then the
+    /// closed loop with the shipped perception model and DRL agent, and its HTML report. Writes
+    /// its tables, images, plots and report to --out.
     Demo(demo::DemoArgs),
     /// The wireless link layer: 3GPP aerial channels, Type-I codebook, MU-MIMO MMSE, exact search.
     #[command(subcommand)]

@@ -198,3 +198,58 @@ fn bad_input_fails_in_one_line_and_writes_nothing() {
         &["no scene with a full 7-sample sequence"],
     );
 }
+
+#[test]
+fn a_run_killed_with_sigkill_resumes_to_the_uninterrupted_summary() {
+    let dir = tmp();
+    let (data, perc, config) = setup(dir.path());
+    let whole = dir.path().join("whole");
+    let killed = dir.path().join("killed");
+    let args = |out: &Path| -> Vec<String> {
+        [
+            "run",
+            "--config",
+            &config,
+            "--data",
+            &data,
+            "--perception",
+            &perc,
+            "--policy",
+            "random",
+            "--out",
+            out.to_str().unwrap(),
+            "--json",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect()
+    };
+    let refs = |v: &[String]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+    let w = refs(&args(&whole));
+    let want = ok_json(
+        &w.iter().map(|s| s.as_str()).collect::<Vec<_>>(),
+        dir.path(),
+    );
+    // Start, wait for the first finished scene, SIGKILL.
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_bhu"))
+        .args(args(&killed))
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let first = killed.join("scenes/00000.json");
+    let t0 = std::time::Instant::now();
+    while !first.exists() && t0.elapsed().as_secs() < 120 {
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(first.exists(), "the first scene never finished");
+    let mut again = refs(&args(&killed));
+    again.push("--resume".into());
+    let got = ok_json(
+        &again.iter().map(|s| s.as_str()).collect::<Vec<_>>(),
+        dir.path(),
+    );
+    assert_eq!(without_timing(got), without_timing(want));
+}

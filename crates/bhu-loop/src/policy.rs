@@ -369,7 +369,14 @@ pub fn run_table(run: &Path) -> Result<UtilityTable, LoopError> {
     let dir = v["utility"]
         .as_str()
         .ok_or_else(|| inv(format!("{}: no utility path", path.display())))?;
-    UtilityTable::load(Path::new(dir)).map_err(|e| {
+    // A relative path is the run folder's own (a shipped run carries its table).
+    let dir = if Path::new(dir).is_absolute() {
+        PathBuf::from(dir)
+    } else {
+        run.join(dir)
+    };
+    let dir = dir.display().to_string();
+    UtilityTable::load(Path::new(&dir)).map_err(|e| {
         inv(format!(
             "{}: the run's utility table {dir} cannot be read ({e})",
             run.display()
