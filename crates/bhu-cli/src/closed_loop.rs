@@ -137,6 +137,7 @@ pub fn run_with_progress(
             sha256: sha.clone(),
         }),
         policy: spec.to_string(),
+        policy_id: spec.identity()?,
         shard,
         device,
     };

@@ -91,6 +91,13 @@ fn run_writes_its_outputs_and_shards_merge() {
         dir.path(),
     );
     assert_eq!(without_timing(merged), without_timing(s.clone()));
+    for sub in ["bev", "views"] {
+        assert_eq!(
+            common::listing(&m.join(sub)),
+            common::listing(&out.join(sub)),
+            "merged {sub}/"
+        );
+    }
     // A finished run resumes to the same summary; without --resume the folder is refused.
     let mut again = args.clone();
     again.push("--resume");
@@ -202,7 +209,21 @@ fn bad_input_fails_in_one_line_and_writes_nothing() {
 #[test]
 fn a_run_killed_with_sigkill_resumes_to_the_uninterrupted_summary() {
     let dir = tmp();
-    let (data, perc, config) = setup(dir.path());
+    let (_, perc, config) = setup(dir.path());
+    // Two long scenes (16 frames each), so that the kill lands inside the second one.
+    let data = dir.path().join("long");
+    let o = bhu_scene::nuscenes::fixture::FixtureOptions {
+        samples: 20,
+        ..Default::default()
+    };
+    bhu_scene::nuscenes::fixture::write_dataset(
+        &data,
+        bhu_scene::nuscenes::DEFAULT_VERSION,
+        &bhu_scene::nuscenes::fixture::tiny_scenes(&o),
+        o.style,
+    )
+    .unwrap();
+    let data = data.display().to_string();
     let whole = dir.path().join("whole");
     let killed = dir.path().join("killed");
     let args = |out: &Path| -> Vec<String> {
@@ -224,12 +245,12 @@ fn a_run_killed_with_sigkill_resumes_to_the_uninterrupted_summary() {
         .map(|s| s.to_string())
         .collect()
     };
-    let refs = |v: &[String]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
-    let w = refs(&args(&whole));
+    let w = args(&whole);
     let want = ok_json(
-        &w.iter().map(|s| s.as_str()).collect::<Vec<_>>(),
+        &w.iter().map(String::as_str).collect::<Vec<_>>(),
         dir.path(),
     );
+    assert_eq!(want["frames"], 32);
     // Start, wait for the first finished scene, SIGKILL.
     let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_bhu"))
         .args(args(&killed))
@@ -239,17 +260,47 @@ fn a_run_killed_with_sigkill_resumes_to_the_uninterrupted_summary() {
         .unwrap();
     let first = killed.join("scenes/00000.json");
     let t0 = std::time::Instant::now();
-    while !first.exists() && t0.elapsed().as_secs() < 120 {
-        std::thread::sleep(std::time::Duration::from_millis(5));
+    while !first.exists() && t0.elapsed().as_secs() < 300 {
+        std::thread::sleep(std::time::Duration::from_millis(2));
     }
     child.kill().unwrap();
     child.wait().unwrap();
     assert!(first.exists(), "the first scene never finished");
-    let mut again = refs(&args(&killed));
+    assert!(
+        !killed.join("scenes/00001.json").exists() && !killed.join("summary.json").exists(),
+        "the kill came after the run had finished"
+    );
+    let mut again = args(&killed);
     again.push("--resume".into());
     let got = ok_json(
-        &again.iter().map(|s| s.as_str()).collect::<Vec<_>>(),
+        &again.iter().map(String::as_str).collect::<Vec<_>>(),
         dir.path(),
     );
     assert_eq!(without_timing(got), without_timing(want));
+}
+
+#[test]
+fn an_agent_trained_on_another_perception_checkpoint_is_refused() {
+    let dir = tmp();
+    let data = dir.path().join("data");
+    bhu_scene::nuscenes::fixture::write_tiny_dataset(&data).unwrap();
+    let perc = common::tiny_perception_run(&dir.path().join("perc"), 5);
+    let agent = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../checkpoints/agent-l03");
+    let out = dir.path().join("out");
+    fails(
+        &[
+            "run",
+            "--data",
+            data.to_str().unwrap(),
+            "--perception",
+            perc.to_str().unwrap(),
+            "--policy",
+            &format!("drl:{}", agent.display()),
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        dir.path(),
+        &["another perception checkpoint"],
+    );
+    assert!(!out.exists());
 }

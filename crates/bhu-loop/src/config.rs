@@ -6,6 +6,7 @@
 //! split = "val"
 //! deadline_s = 0.5
 //! late = "drop"                 # or "delay"
+//! first_drop = 1000             # channel drop of the first scene
 //! [env]                         # the optimizer's environment: link, channel seed, CSI, reward
 //! channel_seed = 0
 //! [env.reward]
@@ -28,8 +29,9 @@ pub enum LatePolicy {
     /// It never reaches the perception model.
     #[default]
     Drop,
-    /// It arrives ⌈latency / frame period⌉ frames later and serves the predictions from then on
-    /// (its frame is then t−1 or t−2 of those predictions).
+    /// It serves the first prediction made after it arrives (the prediction of frame t + k is
+    /// made k·period + deadline after frame t starts) and the later ones that still use its
+    /// frame as t−1 or t−2.
     Delay,
 }
 
@@ -59,6 +61,10 @@ pub struct LoopConfig {
     pub late: LatePolicy,
     /// Seed of the random policy and of the agent's DDIM noise. Default 0.
     pub seed: u64,
+    /// Channel drop of the split's first scene (scene k meets drop `first_drop + k`). The
+    /// optimizer's environment gives its utility rows drops 0, 1, …, so the default 1000 keeps
+    /// the loop on channel realisations an agent never trained on. Default 1000.
+    pub first_drop: usize,
 }
 
 impl Default for LoopConfig {
@@ -74,6 +80,7 @@ impl Default for LoopConfig {
             deadline_s: 0.5,
             late: LatePolicy::Drop,
             seed: 0,
+            first_drop: 1000,
         }
     }
 }
@@ -121,6 +128,12 @@ impl LoopConfig {
             )));
         }
         self.uplink.validate().map_err(inv)?;
+        if self.first_drop > 1_000_000_000 {
+            return Err(inv(format!(
+                "first_drop must be at most 1e9, got {}",
+                self.first_drop
+            )));
+        }
         bhu_opt::utility::compute::parse_split(&self.split)?;
         for (name, v) in [
             ("frame_period_s", self.frame_period_s),

@@ -80,6 +80,40 @@ impl std::fmt::Display for PolicySpec {
     }
 }
 
+impl PolicySpec {
+    /// What the policy is, for a run's identity: its kind and the SHA-256 of the files it
+    /// decides with (so that a retrained run or a remeasured table at the same path is another
+    /// policy, and one run named by two paths is the same).
+    pub fn identity(&self) -> Result<String, LoopError> {
+        let hash = |dir: &Path, files: &[&str]| -> Result<String, LoopError> {
+            let mut parts = Vec::new();
+            for f in files {
+                parts.push(bhu_opt::utility::compute::sha256_file(&dir.join(f))?);
+            }
+            Ok(parts.join("+"))
+        };
+        Ok(match self {
+            Self::Drl(run) => format!(
+                "drl sha256:{}",
+                hash(
+                    run,
+                    &["q.safetensors", "denoiser.safetensors", "config.toml"]
+                )?
+            ),
+            Self::Oracle(dir) => format!(
+                "oracle sha256:{}",
+                hash(dir, &["utility.npy", "index.json"])?
+            ),
+            Self::Table(dir) => format!(
+                "table sha256:{}",
+                hash(dir, &["utility.npy", "index.json"])?
+            ),
+            Self::Fixed(a) => format!("fixed:{}", a.replace(' ', "")),
+            Self::Random => "random".into(),
+        })
+    }
+}
+
 /// Parses `0,1,2,3@0.25` or `0@0.05,2@0.25` into an action of `space`.
 pub fn parse_action(text: &str, space: &ActionSpace) -> Result<usize, LoopError> {
     let bad = |m: String| inv(format!("fixed action {text:?}: {m}"));
@@ -287,6 +321,30 @@ impl Policy {
             PolicySpec::Fixed(text) => Policy::Fixed(parse_action(text, space)?),
             PolicySpec::Random => Policy::Random,
         })
+    }
+
+    /// Checks, before a run writes anything, what would otherwise fail on a later frame: the
+    /// agent's networks against a frame of this loop (`sample_frame`), and that the utility table
+    /// has a row for every frame's `tokens` (see [`FrameContext::row_token`]).
+    pub fn check(
+        &mut self,
+        tokens: &[String],
+        sample_frame: &mut dyn FnMut() -> Result<FrameTable, LoopError>,
+    ) -> Result<(), LoopError> {
+        match self {
+            Policy::Drl { agent, env } => {
+                env.frames = vec![sample_frame()?];
+                agent.check_env(env)?;
+                env.frames.clear();
+            }
+            Policy::Oracle(t) | Policy::Table(t) => {
+                for token in tokens {
+                    t.row(token)?;
+                }
+            }
+            Policy::Fixed(_) | Policy::Random => {}
+        }
+        Ok(())
     }
 
     /// The decision on one frame.

@@ -137,10 +137,13 @@ pub fn write_report(run: &Path, html: &Path) -> Result<ReportStats, LoopError> {
 }
 
 fn render(data: &Value) -> Result<String, LoopError> {
-    // `</` cannot end the script early inside the JSON.
+    // No `<`, `>` or `&` inside the script: nothing in the data can end it or change how the
+    // HTML parser reads it (the escapes are JSON's own, inside strings).
     let blob = serde_json::to_string(data)
         .map_err(inv)?
-        .replace("</", "<\\/");
+        .replace('<', "\\u003c")
+        .replace('>', "\\u003e")
+        .replace('&', "\\u0026");
     Ok(PAGE.replace("/*DATA*/null", &blob))
 }
 
@@ -282,7 +285,7 @@ function summaryTables() {
 
 slider.addEventListener("input", () => show(Number(slider.value)));
 summaryTables();
-show(0);
+if (F.length) show(0);
 
 if (location.hash === "#selftest") {
   const out = $("selftest");
@@ -321,5 +324,18 @@ mod tests {
             assert_eq!(base64(plain.as_bytes()), coded, "{plain:?}");
         }
         assert_eq!(base64(&[0xff, 0xfe, 0x00]), "//4A");
+    }
+
+    #[test]
+    fn data_cannot_end_or_confuse_the_script() {
+        let page = super::render(&serde_json::json!({"scene": "<!--<script></script>&"})).unwrap();
+        let script = page.split("const DATA = ").nth(1).unwrap();
+        let blob = script.split(";\nconst errors").next().unwrap();
+        assert!(
+            !blob.contains('<') && !blob.contains('>') && !blob.contains('&'),
+            "{blob}"
+        );
+        let back: serde_json::Value = serde_json::from_str(blob).unwrap();
+        assert_eq!(back["scene"], "<!--<script></script>&");
     }
 }

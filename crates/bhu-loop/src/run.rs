@@ -9,8 +9,8 @@
 //!    the reports;
 //! 4. the uplink: each selected UAV's packet at its κ, its rate R_u under MMSE with the chosen
 //!    codewords over the whole slot, its latency D_u / (R_u·B) with the real packet bits, on time
-//!    when within `deadline_s`; a late packet is dropped or arrives ⌈latency / period⌉ frames
-//!    later ([`LatePolicy`](crate::config::LatePolicy));
+//!    when within `deadline_s`; a late packet is dropped or serves the first prediction made
+//!    after it arrives ([`arrival_frame`]);
 //! 5. the ground server decodes every packet that arrived; once t has two past frames and four
 //!    future ones (a 7-sample sequence with t0 = t), it predicts from the images it holds for
 //!    t−2, t−1 and t (only those take part: `BhuModel::forward_received`), and FIERY's IoU / VPQ
@@ -33,7 +33,7 @@ use bhu_eval::panoptic::PanopticCounts;
 use bhu_link::channel::ChannelSimulator;
 use bhu_link::codebook::Codebook;
 use bhu_link::policy::{evaluate_precoders, first_symbols};
-use bhu_opt::env::{FrameTable, OnboardReport};
+use bhu_opt::env::FrameTable;
 use bhu_opt::reward::{paper_bits, DataSize};
 use bhu_opt::utility::compute::{logits_accumulators, onboard_image, onboard_importance};
 use bhu_perception::config::PerceptionConfig;
@@ -72,8 +72,11 @@ pub struct LoopJob<'a> {
     pub dataset: &'a Dataset,
     /// The ground server's model; `None` runs link and packets only (no prediction, no reward).
     pub perception: Option<Perception<'a>>,
-    /// The policy's name (`drl:RUN`, …) for the run's identity.
+    /// The policy's name (`drl:RUN`, …), for the summary.
     pub policy: String,
+    /// What the policy is ([`PolicySpec::identity`](crate::policy::PolicySpec::identity)): a
+    /// resume or merge must match it.
+    pub policy_id: String,
     /// Shard `[i, n]`: scenes i, i+n, … of the split.
     pub shard: [usize; 2],
     /// Device of the model.
@@ -98,12 +101,15 @@ pub struct UavRecord {
     /// Its codeword (selected UAVs).
     pub codeword: Option<usize>,
     /// Post-MMSE SINR over the slot, dB (selected UAVs).
+    #[serde(with = "nonfinite::option")]
     pub sinr_db: Option<f64>,
     /// R_u over the slot, bit/s/Hz (selected UAVs).
+    #[serde(with = "nonfinite::option")]
     pub rate_bps_hz: Option<f64>,
     /// The real packet, bits (selected UAVs).
     pub packet_bits: Option<f64>,
-    /// D_u / (R_u·B), s (selected UAVs).
+    /// D_u / (R_u·B), s (selected UAVs; ∞ at rate 0).
+    #[serde(with = "nonfinite::option")]
     pub latency_s: Option<f64>,
     /// Latency within the deadline (selected UAVs).
     pub on_time: Option<bool>,
@@ -191,6 +197,7 @@ pub struct FrameRecord {
     /// Action index.
     pub action: usize,
     /// Max latency over the selected UAVs, s.
+    #[serde(with = "nonfinite")]
     pub max_latency_s: f64,
     /// Every UAV slot.
     pub uavs: Vec<UavRecord>,
@@ -254,14 +261,90 @@ pub struct SceneRecord {
 pub struct RunIdentity {
     /// The configuration as TOML.
     pub config: String,
-    /// The policy.
+    /// The policy as named (for the summary; not compared).
     pub policy: String,
+    /// What the policy is: its kind and the SHA-256 of its weights or table.
+    pub policy_id: String,
     /// SHA-256 of the perception weights ("none" without perception).
     pub perception_sha256: String,
     /// Shard `[i, n]`.
     pub shard: [usize; 2],
     /// The split's scenes, in order (all shards).
     pub scenes: Vec<String>,
+    /// SHA-256 of every scene's name and sample tokens, in order.
+    pub samples_sha256: String,
+}
+
+impl RunIdentity {
+    /// Whether two runs (or shards of one run) compute the same thing.
+    pub fn same_run(&self, o: &RunIdentity) -> bool {
+        self.config == o.config
+            && self.policy_id == o.policy_id
+            && self.perception_sha256 == o.perception_sha256
+            && self.scenes == o.scenes
+            && self.samples_sha256 == o.samples_sha256
+            && self.shard[1] == o.shard[1]
+    }
+}
+
+/// Non-finite floats in the records (an infinite latency at rate 0): JSON numbers when finite,
+/// the strings "inf", "-inf" and "nan" otherwise, so that records read back exactly.
+mod nonfinite {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    #[derive(Deserialize)]
+    #[serde(untagged)]
+    enum Num {
+        F(f64),
+        S(String),
+    }
+
+    fn parse<E: serde::de::Error>(n: Num) -> Result<f64, E> {
+        match n {
+            Num::F(v) => Ok(v),
+            Num::S(t) => match t.as_str() {
+                "inf" => Ok(f64::INFINITY),
+                "-inf" => Ok(f64::NEG_INFINITY),
+                "nan" => Ok(f64::NAN),
+                _ => Err(E::custom(format!("{t:?} is not a number"))),
+            },
+        }
+    }
+
+    fn write<S: Serializer>(v: f64, s: S) -> Result<S::Ok, S::Error> {
+        if v.is_finite() {
+            s.serialize_f64(v)
+        } else if v.is_nan() {
+            s.serialize_str("nan")
+        } else if v > 0.0 {
+            s.serialize_str("inf")
+        } else {
+            s.serialize_str("-inf")
+        }
+    }
+
+    pub fn serialize<S: Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
+        write(*v, s)
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+        parse(Num::deserialize(d)?)
+    }
+
+    pub mod option {
+        use super::*;
+
+        pub fn serialize<S: Serializer>(v: &Option<f64>, s: S) -> Result<S::Ok, S::Error> {
+            match v {
+                Some(x) => write(*x, s),
+                None => s.serialize_none(),
+            }
+        }
+
+        pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Option<f64>, D::Error> {
+            Option::<Num>::deserialize(d)?.map(parse).transpose()
+        }
+    }
 }
 
 /// Percentiles of a quantity.
@@ -270,16 +353,22 @@ pub struct Spread {
     /// Values.
     pub count: usize,
     /// Mean.
+    #[serde(with = "nonfinite")]
     pub mean: f64,
     /// 10th percentile (nearest rank).
+    #[serde(with = "nonfinite")]
     pub p10: f64,
     /// Median.
+    #[serde(with = "nonfinite")]
     pub p50: f64,
     /// 90th percentile.
+    #[serde(with = "nonfinite")]
     pub p90: f64,
     /// 99th percentile.
+    #[serde(with = "nonfinite")]
     pub p99: f64,
     /// Largest.
+    #[serde(with = "nonfinite")]
     pub max: f64,
 }
 
@@ -434,19 +523,40 @@ pub fn run(
             channels.join(", ")
         )));
     }
+    let mine: Vec<usize> = (0..scenes.len()).filter(|o| o % n == i).collect();
     let identity = RunIdentity {
         config: config.to_toml(),
         policy: job.policy.clone(),
+        policy_id: job.policy_id.clone(),
         perception_sha256: job
             .perception
             .as_ref()
             .map_or("none".into(), |p| p.sha256.clone()),
         shard: job.shard,
         scenes: scenes.iter().map(|s| s.0.clone()).collect(),
+        samples_sha256: samples_sha256(&scenes),
     };
-    prepare_out(out, &identity, resume)?;
-    let mine: Vec<usize> = (0..scenes.len()).filter(|o| o % n == i).collect();
+    // Everything that can refuse this run does so before anything is written.
     let mut stepper = Stepper::new(job, out)?;
+    if let Some(&o) = mine.first() {
+        let samples = scene_samples(&scenes[o].1);
+        let tokens: Vec<String> = mine
+            .iter()
+            .flat_map(|&o| {
+                let samples = scene_samples(&scenes[o].1);
+                (0..loop_frames(samples.len()))
+                    .map(move |s| samples[s.max(INPUT_FRAMES - 1)].clone())
+            })
+            .collect();
+        let first = scenes[o].1[0].start;
+        policy.check(&tokens, &mut || {
+            let mut time = StageTimes::default();
+            Ok(stepper
+                .observe(o, &scenes[o].0, &samples, first, 0, &mut time)?
+                .table)
+        })?;
+    }
+    prepare_out(out, &identity, resume)?;
     let total: usize = mine
         .iter()
         .map(|&o| loop_frames(scenes[o].1.len() + SEQUENCE_LENGTH - 1))
@@ -490,9 +600,9 @@ fn prepare_out(out: &Path, identity: &RunIdentity, resume: bool) -> Result<(), L
     if resume && id_path.exists() {
         let text = std::fs::read(&id_path).map_err(|e| io_err(&id_path, e))?;
         let old: RunIdentity = serde_json::from_slice(&text).map_err(|e| io_err(&id_path, e))?;
-        if old != *identity {
+        if !(old.same_run(identity) && old.shard == identity.shard) {
             return Err(inv(format!(
-                "{}: the run there has another configuration, policy, perception checkpoint, shard or scene list; use another --out",
+                "{}: the run there has another configuration, policy, perception checkpoint, shard or dataset; use another --out",
                 out.display()
             )));
         }
@@ -518,16 +628,38 @@ fn prepare_out(out: &Path, identity: &RunIdentity, resume: bool) -> Result<(), L
 }
 
 fn read_scene(path: &Path) -> Result<Option<SceneRecord>, LoopError> {
+    let bad = |m: String| io_err(path, format!("{m}; delete it to rerun the scene"));
     match std::fs::read(path) {
-        Ok(bytes) => serde_json::from_slice(&bytes).map(Some).map_err(|e| {
-            io_err(
-                path,
-                format!("not a scene record ({e}); delete it to rerun the scene"),
-            )
-        }),
+        Ok(bytes) => {
+            let r: SceneRecord = serde_json::from_slice(&bytes)
+                .map_err(|e| bad(format!("not a scene record ({e})")))?;
+            if r.frames.len() != r.times.len() {
+                return Err(bad(format!(
+                    "{} frames but {} stage times",
+                    r.frames.len(),
+                    r.times.len()
+                )));
+            }
+            Ok(Some(r))
+        }
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
         Err(e) => Err(io_err(path, e)),
     }
+}
+
+/// SHA-256 (hex) of every scene's name and sample tokens, in order.
+fn samples_sha256(scenes: &[(String, Vec<Sequence>)]) -> String {
+    use sha2::Digest;
+    let mut h = sha2::Sha256::new();
+    for (name, seqs) in scenes {
+        h.update(name.as_bytes());
+        h.update([0]);
+        for t in scene_samples(seqs) {
+            h.update(t.as_bytes());
+            h.update([1]);
+        }
+    }
+    h.finalize().iter().map(|b| format!("{b:02x}")).collect()
 }
 
 /// What the server holds of one UAV's image of one frame.
@@ -537,6 +669,52 @@ struct Arrival {
     arrives_at: usize,
     /// Its per-image stages (bin logits, features), computed once for the three predictions.
     lifted: Option<(Tensor<4>, Tensor<4>)>,
+}
+
+/// Steps 1 and 2 of a frame.
+struct Observed {
+    frame: bhu_link::channel::Frame,
+    table: FrameTable,
+    /// `[uav][κ level]` encoded packets.
+    packets: Vec<Vec<Vec<u8>>>,
+    originals: Vec<Image>,
+    importance: Vec<f32>,
+}
+
+/// A scene's samples: the first sequence, then each next one's last sample.
+fn scene_samples(seqs: &[Sequence]) -> Vec<String> {
+    let mut samples: Vec<String> = seqs[0].samples.clone();
+    samples.extend(
+        seqs[1..]
+            .iter()
+            .map(|s| s.samples[SEQUENCE_LENGTH - 1].clone()),
+    );
+    samples
+}
+
+/// The frame from which the server holds a packet of frame `s` with latency `latency_s`: `s`
+/// when on time (latency ≤ deadline); a late one is dropped, or with [`LatePolicy::Delay`] serves
+/// the first prediction made after it arrives: the prediction of frame s + k is made at
+/// k·period + deadline after frame s starts, so k = ⌈(latency − deadline) / period⌉.
+pub fn arrival_frame(
+    s: usize,
+    latency_s: f64,
+    deadline_s: f64,
+    period_s: f64,
+    late: LatePolicy,
+) -> Option<usize> {
+    if latency_s <= deadline_s {
+        return Some(s);
+    }
+    match late {
+        LatePolicy::Drop => None,
+        LatePolicy::Delay if latency_s.is_finite() => {
+            let k = ((latency_s - deadline_s) / period_s).ceil().max(1.0);
+            // Beyond the history a prediction uses, the frame number no longer matters.
+            Some(s + k.min(INPUT_FRAMES as f64) as usize)
+        }
+        LatePolicy::Delay => None,
+    }
 }
 
 /// The per-run state that outlives scenes: simulator, codebook, builders.
@@ -611,71 +789,20 @@ impl<'a> Stepper<'a> {
         let c = &self.job.config;
         let space = c.space()?;
         let u = c.cameras.len();
-        // The scene's samples: the first sequence, then each next one's last sample.
-        let mut samples: Vec<String> = seqs[0].samples.clone();
-        samples.extend(
-            seqs[1..]
-                .iter()
-                .map(|s| s.samples[SEQUENCE_LENGTH - 1].clone()),
-        );
+        let samples = scene_samples(seqs);
         let first = seqs[0].start;
-        let fpd = c.env.link.frames_per_drop;
         let mut held: HashMap<(usize, usize), Arrival> = HashMap::new();
         let mut frames = Vec::new();
         let mut times = Vec::new();
         for s in 0..loop_frames(samples.len()) {
             let mut time = StageTimes::default();
-            // 1. Channels.
-            let t = Instant::now();
-            let fr = self.sim.frame(ordinal * fpd + (first + s) % fpd)?;
-            let csi = first_symbols(&fr.channel, c.env.csi_symbols)?;
-            time.channel_s = t.elapsed().as_secs_f64();
-            // 2. Onboard.
-            let t = Instant::now();
-            let inputs = self
-                .loader
-                .load(std::slice::from_ref(&samples[s]))
-                .map_err(inv)?;
-            let (h, w) = (inputs.height, inputs.width);
-            let mut reports = Vec::with_capacity(u);
-            let mut packets = Vec::with_capacity(u);
-            let mut importance_stat = Vec::with_capacity(u);
-            let mut originals = Vec::with_capacity(u);
-            for slot in 0..u {
-                let data: Vec<f32> = inputs
-                    .image(0, slot)
-                    .iter()
-                    .map(|&v| v as f32 / 255.0)
-                    .collect();
-                let image = Image::new(3, h, w, data).map_err(inv)?;
-                // The sequence with t0 = this frame starts two samples earlier.
-                let i = (INPUT_FRAMES - 1) * u + slot;
-                let start = (first + s).wrapping_sub(INPUT_FRAMES - 1);
-                let importance = onboard_importance(&c.uplink.importance, &image, name, start, i);
-                let mut onboard = onboard_image(
-                    &image,
-                    &importance,
-                    &c.kappas,
-                    self.score,
-                    c.uplink.bits,
-                    c.cameras[slot] as u16,
-                    (first + s) as u32,
-                )?;
-                if c.env.reward.data_size == DataSize::Paper {
-                    for (b, &kappa) in onboard.report.bits.iter_mut().zip(&c.kappas) {
-                        *b = paper_bits(kappa, w, h, 3, c.uplink.bits as u32);
-                    }
-                }
-                importance_stat.push(onboard.report.features[0]);
-                reports.push(OnboardReport {
-                    features: onboard.report.features,
-                    bits: onboard.report.bits,
-                });
-                packets.push(std::mem::take(&mut onboard.packets));
-                originals.push(image);
-            }
-            let table = FrameTable::observed(s, s, csi, &self.codebook, self.noise_var, &reports);
-            time.onboard_s = t.elapsed().as_secs_f64();
+            let Observed {
+                frame: fr,
+                table,
+                packets,
+                originals,
+                importance: importance_stat,
+            } = self.observe(ordinal, name, &samples, first, s, &mut time)?;
             // 3. Decision.
             let t = Instant::now();
             let row_token = &samples[(s).max(INPUT_FRAMES - 1)];
@@ -746,18 +873,7 @@ impl<'a> Stepper<'a> {
             for (j, (&uav, &l)) in action.uavs.iter().zip(&action.levels).enumerate() {
                 let latency = outcome.latencies_s[j];
                 let on_time = latency <= c.deadline_s;
-                let arrives_at = if on_time {
-                    Some(s)
-                } else {
-                    match c.late {
-                        LatePolicy::Drop => None,
-                        LatePolicy::Delay if latency.is_finite() => {
-                            let late = (latency / c.frame_period_s).ceil().max(1.0);
-                            Some(s + late.min(1e6) as usize)
-                        }
-                        LatePolicy::Delay => None,
-                    }
-                };
+                let arrives_at = arrival_frame(s, latency, c.deadline_s, c.frame_period_s, c.late);
                 // The server decodes and reconstructs every packet (the report shows them);
                 // what arrives in time for a prediction is kept for it.
                 let (recon, packet) = receive_with(
@@ -832,6 +948,89 @@ impl<'a> Stepper<'a> {
             frames,
             times,
         })
+    }
+
+    /// Steps 1 and 2 of a frame: the channels and every UAV's onboard work.
+    fn observe(
+        &mut self,
+        ordinal: usize,
+        name: &str,
+        samples: &[String],
+        first: usize,
+        s: usize,
+        time: &mut StageTimes,
+    ) -> Result<Observed, LoopError> {
+        let c = &self.job.config;
+        let u = c.cameras.len();
+        let t = Instant::now();
+        let channel_frame = self.channel_frame(ordinal, first + s);
+        let fr = self.sim.frame(channel_frame)?;
+        let csi = first_symbols(&fr.channel, c.env.csi_symbols)?;
+        time.channel_s = t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        let inputs = self
+            .loader
+            .load(std::slice::from_ref(&samples[s]))
+            .map_err(inv)?;
+        let (h, w) = (inputs.height, inputs.width);
+        let mut reports = Vec::with_capacity(u);
+        let mut packets = Vec::with_capacity(u);
+        let mut importance = Vec::with_capacity(u);
+        let mut originals = Vec::with_capacity(u);
+        for slot in 0..u {
+            let data: Vec<f32> = inputs
+                .image(0, slot)
+                .iter()
+                .map(|&v| v as f32 / 255.0)
+                .collect();
+            let image = Image::new(3, h, w, data).map_err(inv)?;
+            // As in the utility table: image t0 of the sequence starting two samples earlier.
+            let i = (INPUT_FRAMES - 1) * u + slot;
+            let start = (first + s).wrapping_sub(INPUT_FRAMES - 1);
+            let map = onboard_importance(&c.uplink.importance, &image, name, start, i);
+            let mut onboard = onboard_image(
+                &image,
+                &map,
+                &c.kappas,
+                self.score,
+                c.uplink.bits,
+                c.cameras[slot] as u16,
+                (first + s) as u32,
+            )?;
+            if c.env.reward.data_size == DataSize::Paper {
+                for (b, &kappa) in onboard.report.bits.iter_mut().zip(&c.kappas) {
+                    *b = paper_bits(kappa, w, h, 3, c.uplink.bits as u32);
+                }
+            }
+            importance.push(onboard.report.features[0]);
+            packets.push(std::mem::take(&mut onboard.packets));
+            reports.push(onboard.report);
+            originals.push(image);
+        }
+        let table = FrameTable::observed(
+            s,
+            channel_frame,
+            csi,
+            &self.codebook,
+            self.noise_var,
+            &reports,
+        );
+        time.onboard_s = t.elapsed().as_secs_f64();
+        Ok(Observed {
+            frame: fr,
+            table,
+            packets,
+            originals,
+            importance,
+        })
+    }
+
+    /// The channel simulator's frame of a scene's sample: drop = the loop's first drop + the
+    /// scene's ordinal, frame = the sample within the drop's drift.
+    fn channel_frame(&self, ordinal: usize, sample: usize) -> usize {
+        let c = &self.job.config;
+        let fpd = c.env.link.frames_per_drop;
+        (c.first_drop + ordinal) * fpd + sample % fpd
     }
 
     #[allow(clippy::too_many_arguments)]
@@ -1031,6 +1230,15 @@ pub fn summarise(policy: &str, records: &[SceneRecord]) -> Summary {
     }
 }
 
+/// A CSV field, quoted when it holds a comma, a quote or a line break (RFC 4180).
+fn csv_field(t: &str) -> String {
+    if t.contains([',', '"', '\n', '\r']) {
+        format!("\"{}\"", t.replace('"', "\"\""))
+    } else {
+        t.to_string()
+    }
+}
+
 fn opt(v: Option<f64>) -> String {
     v.map_or(String::new(), |x| format!("{x}"))
 }
@@ -1048,9 +1256,9 @@ pub fn frames_csv(records: &[SceneRecord]) -> String {
                 let p = f.prediction.as_ref();
                 s.push_str(&format!(
                     "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{:.3}\n",
-                    r.scene,
+                    csv_field(&r.scene),
                     f.sample,
-                    f.token,
+                    csv_field(&f.token),
                     f.action,
                     u.uav,
                     u.los as u8,
@@ -1100,19 +1308,21 @@ pub fn merge(shards: &[PathBuf], out: &Path) -> Result<Summary, LoopError> {
     }
     let first = ids.first().ok_or_else(|| inv("no shard to merge"))?.clone();
     let n = first.shard[1];
+    if n == 0 {
+        return Err(inv(format!("{}: shard count 0", shards[0].display())));
+    }
     let mut seen = vec![false; n];
     for (dir, id) in shards.iter().zip(&ids) {
-        let same = RunIdentity {
-            shard: first.shard,
-            ..id.clone()
-        };
-        if same != first || id.shard[1] != n {
+        if !first.same_run(id) {
             return Err(inv(format!(
-                "{}: another run (configuration, policy, checkpoint or shard count differ)",
+                "{}: another run (configuration, policy, checkpoint, dataset or shard count differ)",
                 dir.display()
             )));
         }
-        if std::mem::replace(&mut seen[id.shard[0]], true) {
+        let slot = seen
+            .get_mut(id.shard[0])
+            .ok_or_else(|| inv(format!("{}: shard {}/{n}", dir.display(), id.shard[0])))?;
+        if std::mem::replace(slot, true) {
             return Err(inv(format!("shard {}/{n} given twice", id.shard[0])));
         }
     }
@@ -1129,7 +1339,16 @@ pub fn merge(shards: &[PathBuf], out: &Path) -> Result<Summary, LoopError> {
                     first.scenes[o]
                 ))
             })?;
-            records.push(r);
+            if r.ordinal != o || r.scene != first.scenes[o] {
+                return Err(inv(format!(
+                    "{}: holds scene {} ({}) where {} ({o}) belongs",
+                    scene_file(dir, o).display(),
+                    r.scene,
+                    r.ordinal,
+                    first.scenes[o]
+                )));
+            }
+            records.push((dir.clone(), r));
         }
     }
     let identity = RunIdentity {
@@ -1137,11 +1356,26 @@ pub fn merge(shards: &[PathBuf], out: &Path) -> Result<Summary, LoopError> {
         ..first.clone()
     };
     prepare_out(out, &identity, false)?;
-    for r in &records {
+    for (dir, r) in &records {
         let path = scene_file(out, r.ordinal);
         let bytes = serde_json::to_vec(r).map_err(|e| io_err(&path, e))?;
         bhu_npy::write_atomic(&path, &bytes).map_err(|e| io_err(&path, e))?;
+        // The scene's pictures come along.
+        let prefix = format!("{:05}-", r.ordinal);
+        for sub in ["bev", "views"] {
+            let Ok(entries) = std::fs::read_dir(dir.join(sub)) else {
+                continue;
+            };
+            for e in entries.flatten() {
+                let name = e.file_name();
+                if name.to_string_lossy().starts_with(&prefix) {
+                    let to = out.join(sub).join(&name);
+                    std::fs::copy(e.path(), &to).map_err(|x| io_err(&to, x))?;
+                }
+            }
+        }
     }
+    let records: Vec<SceneRecord> = records.into_iter().map(|(_, r)| r).collect();
     write_outputs(out, &first.policy, &records)
 }
 
@@ -1236,4 +1470,70 @@ pub fn write_view_jpeg(path: &Path, image: &Image, sent: Option<&[u32]>) -> Resu
         .encode(&rgb, ow as u32, oh as u32, image::ColorType::Rgb8)
         .map_err(|e| io_err(path, e))?;
     bhu_npy::write_atomic(path, &bytes).map_err(|e| io_err(path, e))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn arrival_frames_follow_the_deadline_and_the_period() {
+        let (d, t) = (0.5, 0.5);
+        let at = |l: f64, late| arrival_frame(5, l, d, t, late);
+        assert_eq!(at(0.4, LatePolicy::Drop), Some(5));
+        assert_eq!(at(0.5, LatePolicy::Delay), Some(5));
+        assert_eq!(at(0.6, LatePolicy::Drop), None);
+        // Prediction of frame 5 + k is made k·T + deadline after frame 5 starts.
+        assert_eq!(at(0.6, LatePolicy::Delay), Some(6));
+        assert_eq!(at(1.0, LatePolicy::Delay), Some(6));
+        assert_eq!(at(1.01, LatePolicy::Delay), Some(7));
+        assert_eq!(at(1e9, LatePolicy::Delay), Some(5 + INPUT_FRAMES));
+        assert_eq!(at(f64::INFINITY, LatePolicy::Delay), None);
+        assert_eq!(at(f64::NAN, LatePolicy::Delay), None);
+    }
+
+    #[test]
+    fn records_with_an_infinite_latency_read_back_exactly() {
+        let u = UavRecord {
+            uav: 0,
+            los: true,
+            pathloss_db: 90.0,
+            importance: 0.5,
+            selected: true,
+            kappa: Some(0.05),
+            codeword: Some(3),
+            sinr_db: Some(f64::NEG_INFINITY),
+            rate_bps_hz: Some(0.0),
+            packet_bits: Some(1e5),
+            latency_s: Some(f64::INFINITY),
+            on_time: Some(false),
+            arrives_at: None,
+        };
+        let r = SceneRecord {
+            scene: "a,\"b\"".into(),
+            ordinal: 0,
+            frames: vec![FrameRecord {
+                sample: 0,
+                token: "t".into(),
+                action: 1,
+                max_latency_s: f64::INFINITY,
+                uavs: vec![u],
+                prediction: None,
+            }],
+            times: vec![StageTimes::default()],
+        };
+        let text = serde_json::to_string(&r).unwrap();
+        let back: SceneRecord = serde_json::from_str(&text).unwrap();
+        assert_eq!(back, r);
+        let s = summarise("x", std::slice::from_ref(&r));
+        let again: Summary = serde_json::from_str(&serde_json::to_string(&s).unwrap()).unwrap();
+        assert_eq!(again.max_latency_s.max, f64::INFINITY);
+        // The scene name with a comma and quotes stays one CSV field.
+        let csv = frames_csv(&[r]);
+        assert!(csv
+            .lines()
+            .nth(1)
+            .unwrap()
+            .starts_with("\"a,\"\"b\"\"\",0,t,"));
+    }
 }

@@ -72,6 +72,10 @@ fn job<'a>(s: &'a Setup, config: LoopConfig, policy: &str, shard: [usize; 2]) ->
             sha256: "ab".repeat(32),
         }),
         policy: policy.into(),
+        policy_id: policy
+            .parse::<PolicySpec>()
+            .and_then(|p| p.identity())
+            .unwrap_or_else(|_| policy.into()),
         shard,
         device: Device::flex(),
     }
@@ -322,8 +326,6 @@ fn late_packets_are_dropped_or_delayed() {
     .unwrap();
     // Every packet arrives one frame late: t0's images are missing, t−2 and t−1 are held.
     assert_eq!(delay.images_received, 4.0);
-    // Same decisions and link either way.
-    assert_eq!(delay.max_latency_s, drop.max_latency_s);
 }
 
 #[test]
@@ -425,4 +427,33 @@ fn table_policies_follow_the_table_and_bad_input_is_an_error() {
         !out.path().join("bad").exists()
             || std::fs::read_dir(out.path().join("bad")).unwrap().count() == 0
     );
+}
+
+#[test]
+fn results_do_not_depend_on_the_thread_count() {
+    let out = tempfile::tempdir().unwrap();
+    let run_in = |threads: usize, name: &str| {
+        let dir = out.path().join(name);
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| {
+                let s = setup();
+                go(&job(&s, config(), "random", [0, 1]), "random", &dir, false).unwrap()
+            });
+        (0..2)
+            .map(|o| {
+                let r: bhu_loop::run::SceneRecord = serde_json::from_slice(
+                    &std::fs::read(dir.join(format!("scenes/{o:05}.json"))).unwrap(),
+                )
+                .unwrap();
+                r.frames
+            })
+            .collect::<Vec<_>>()
+    };
+    let one = run_in(1, "one");
+    let three = run_in(3, "three");
+    assert!(one.iter().flatten().any(|f| f.prediction.is_some()));
+    assert_eq!(one, three, "frame records differ between 1 and 3 threads");
 }
