@@ -614,10 +614,17 @@ fn prepare_out(out: &Path, identity: &RunIdentity, resume: bool) -> Result<(), L
             .next()
             .is_some()
     {
-        return Err(inv(format!(
-            "{} is not empty: use --resume to continue the run there, or another --out",
-            out.display()
-        )));
+        return Err(inv(if resume {
+            format!(
+                "{} is not empty and holds no run (no run.json): use another --out",
+                out.display()
+            )
+        } else {
+            format!(
+                "{} is not empty: use --resume to continue the run there, or another --out",
+                out.display()
+            )
+        }));
     }
     std::fs::create_dir_all(out.join("scenes")).map_err(|e| io_err(out, e))?;
     std::fs::create_dir_all(out.join("bev")).map_err(|e| io_err(out, e))?;
