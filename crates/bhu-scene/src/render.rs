@@ -351,7 +351,7 @@ pub fn box_shadow(b: &ObjectBox, light: &Lighting) -> Vec<(f64, f64)> {
         let z = 0.85 * h;
         pts.push((x - l[0] * k * z, y - l[1] * k * z));
     }
-    crate::world::convex_hull(pts)
+    crate::geometry::convex_hull(pts)
 }
 
 /// Renders one view of `world` with its static mesh, the dynamic mesh (vehicles) and their ground

@@ -853,7 +853,7 @@ impl World {
                     pts.push((x, y));
                     pts.push((x + dx, y + dy));
                 }
-                convex_hull(pts)
+                crate::geometry::convex_hull(pts)
             })
             .collect()
     }
@@ -1036,36 +1036,6 @@ pub fn to_u8(v: f32) -> u8 {
     (v * 255.0 + 0.5).clamp(0.0, 255.0) as u8
 }
 
-/// Convex hull (Andrew's monotone chain), counter-clockwise.
-pub fn convex_hull(mut pts: Vec<(f64, f64)>) -> Vec<(f64, f64)> {
-    pts.sort_by(|a, b| a.partial_cmp(b).unwrap_or(std::cmp::Ordering::Equal));
-    pts.dedup();
-    if pts.len() < 3 {
-        return pts;
-    }
-    let turn = |o: (f64, f64), a: (f64, f64), b: (f64, f64)| {
-        (a.0 - o.0) * (b.1 - o.1) - (a.1 - o.1) * (b.0 - o.0)
-    };
-    let mut lower: Vec<(f64, f64)> = Vec::new();
-    for &p in &pts {
-        while lower.len() >= 2 && turn(lower[lower.len() - 2], lower[lower.len() - 1], p) <= 0.0 {
-            lower.pop();
-        }
-        lower.push(p);
-    }
-    let mut upper: Vec<(f64, f64)> = Vec::new();
-    for &p in pts.iter().rev() {
-        while upper.len() >= 2 && turn(upper[upper.len() - 2], upper[upper.len() - 1], p) <= 0.0 {
-            upper.pop();
-        }
-        upper.push(p);
-    }
-    lower.pop();
-    upper.pop();
-    lower.extend(upper);
-    lower
-}
-
 /// The x-interval where the horizontal line y crosses a convex polygon, if any.
 pub fn polygon_row_span(poly: &[(f64, f64)], y: f64) -> Option<(f64, f64)> {
     let mut lo = f64::INFINITY;
@@ -1139,7 +1109,7 @@ mod tests {
 
     #[test]
     fn hull_and_span() {
-        let hull = convex_hull(vec![
+        let hull = crate::geometry::convex_hull(vec![
             (0.0, 0.0),
             (2.0, 0.0),
             (1.0, 1.0),

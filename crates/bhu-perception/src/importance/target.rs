@@ -10,7 +10,7 @@
 //! is ignored: a hidden vehicle is still marked). A pixel (row r, column c) is inside when its
 //! centre (u = c, v = r, OpenCV convention) lies in the closed hull.
 
-use bhu_scene::geometry::{add, mat_vec, quat_to_mat, Intrinsics, Pose, Vec3};
+use bhu_scene::geometry::{add, convex_hull, mat_vec, quat_to_mat, Intrinsics, Pose, Vec3};
 use bhu_scene::nuscenes::{AnnotationView, CameraView, Preprocess, SampleView};
 
 /// Category prefix of the boxes that make the mask.
@@ -102,38 +102,6 @@ pub fn vehicle_mask_with<'a>(
         fill_convex(&convex_hull(pts), width, height, &mut mask);
     }
     mask
-}
-
-/// Convex hull (Andrew's monotone chain), counter-clockwise in (u, v), collinear points dropped.
-pub fn convex_hull(mut pts: Vec<(f64, f64)>) -> Vec<(f64, f64)> {
-    pts.retain(|p| p.0.is_finite() && p.1.is_finite());
-    pts.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)));
-    pts.dedup();
-    if pts.len() < 3 {
-        return pts;
-    }
-    let cross = |o: (f64, f64), a: (f64, f64), b: (f64, f64)| {
-        (a.0 - o.0) * (b.1 - o.1) - (a.1 - o.1) * (b.0 - o.0)
-    };
-    let mut hull: Vec<(f64, f64)> = Vec::with_capacity(2 * pts.len());
-    for pass in 0..2 {
-        let start = hull.len();
-        let iter: Box<dyn Iterator<Item = &(f64, f64)>> = if pass == 0 {
-            Box::new(pts.iter())
-        } else {
-            Box::new(pts.iter().rev())
-        };
-        for &p in iter {
-            while hull.len() >= start + 2
-                && cross(hull[hull.len() - 2], hull[hull.len() - 1], p) <= 0.0
-            {
-                hull.pop();
-            }
-            hull.push(p);
-        }
-        hull.pop(); // the last point starts the other chain
-    }
-    hull
 }
 
 /// Sets to 1 every pixel of the `width × height` mask whose centre lies in the closed convex
