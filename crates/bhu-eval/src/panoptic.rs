@@ -314,6 +314,22 @@ impl TemporalMatcher {
 
 /// FIERY's `PanopticMetric` state: counts of the vehicle and background classes over every
 /// sequence seen so far. [`PanopticAccumulator::scores`] gives the vehicle-class PQ/SQ/RQ.
+///
+/// ```
+/// use bhu_eval::panoptic::PanopticAccumulator;
+///
+/// // A 1-frame 2×3 sequence with vehicles 1 and 2 (ids ≥ 1; 0 is background).
+/// let gt = [1i64, 1, 0, 0, 2, 2];
+/// let mut exact = PanopticAccumulator::new();
+/// exact.update_sequence(&gt, &gt, [1, 2, 3]).unwrap();
+/// let s = exact.scores();
+/// assert_eq!((s.pq, s.sq, s.rq), (1.0, 1.0, 1.0));
+/// // Vehicle 2 missed: one true positive (IoU 1), one false negative: RQ = 1 / (1 + ½).
+/// let pred = [1i64, 1, 0, 0, 0, 0];
+/// let mut half = PanopticAccumulator::new();
+/// half.update_sequence(&pred, &gt, [1, 2, 3]).unwrap();
+/// assert!((half.scores().pq - 2.0 / 3.0).abs() < 1e-12);
+/// ```
 #[derive(Default)]
 pub struct PanopticAccumulator {
     pub vehicles: PanopticCounts,

@@ -179,6 +179,19 @@ impl Codebook {
     }
 
     /// The standard codebook for `ports` antenna ports.
+    ///
+    /// ```
+    /// use bhu_link::codebook::Codebook;
+    ///
+    /// // 4 ports: (N1, N2) = (2, 1), O1 = 4, so 8 beams (i11) × 4 co-phasings (i2).
+    /// let codebook = Codebook::for_ports(4).unwrap();
+    /// assert_eq!(codebook.len(), 32);
+    /// for c in &codebook.codewords {
+    ///     let norm: f64 = c.w.iter().map(|x| x.norm_sqr()).sum();
+    ///     assert!((norm - 1.0).abs() < 1e-12);
+    /// }
+    /// assert!(Codebook::for_ports(3).is_err());
+    /// ```
     pub fn for_ports(ports: usize) -> Result<Self, LinkError> {
         Self::new(CodebookConfig::for_ports(ports)?)
     }

@@ -620,6 +620,34 @@ pub fn combination_count(codewords: usize, uavs: usize) -> Option<u64> {
 }
 
 /// Joint exhaustive search: the true optimum over all |P|^n combinations.
+///
+/// ```
+/// use bhu_link::codebook::Codebook;
+/// use bhu_link::mimo::UplinkChannel;
+/// use bhu_link::search::{exhaustive_search, Objective, SearchProblem};
+/// use bhu_link::C64;
+///
+/// let codebook = Codebook::for_ports(4).unwrap();
+/// // One UAV, one resource element, one BS antenna: h = [1, j, 0.5, 0].
+/// let h = vec![C64::new(1.0, 0.0), C64::new(0.0, 1.0), C64::new(0.5, 0.0), C64::new(0.0, 0.0)];
+/// let channel = UplinkChannel::new([1, 1, 1, 1, 4], h.clone()).unwrap();
+/// let problem = SearchProblem {
+///     channel: &channel,
+///     codebook: &codebook,
+///     uavs: vec![0],
+///     powers: vec![1.0],
+///     noise_var: 0.1,
+/// };
+/// let best = exhaustive_search(&problem, &Objective::SumRate, u64::MAX).unwrap();
+/// // With one receive antenna the MMSE rate is log2(1 + |h·w|² / σ²): the best of the 32.
+/// let rate = |w: &[C64]| {
+///     let g: C64 = h.iter().zip(w).map(|(a, b)| a * b).sum();
+///     (1.0 + g.norm_sqr() / 0.1).log2()
+/// };
+/// let max = codebook.codewords.iter().map(|c| rate(&c.w)).fold(f64::MIN, f64::max);
+/// assert!((best.objective - max).abs() < 1e-9);
+/// assert_eq!(best.combinations, 32);
+/// ```
 pub fn exhaustive_search(
     p: &SearchProblem,
     objective: &Objective,

@@ -133,6 +133,17 @@ fn element_count(shape: &[usize]) -> Option<usize> {
 const MAGIC: &[u8] = b"\x93NUMPY";
 
 /// Parses `.npy` bytes.
+///
+/// ```
+/// use bhu_npy::{read_npy, to_npy_bytes, NpyArray, NpyData};
+///
+/// let a = NpyArray::new(vec![2, 3], NpyData::F64(vec![0.0, 1.0, 2.0, 3.0, 4.0, 5.0])).unwrap();
+/// let bytes = to_npy_bytes(&a);
+/// assert_eq!(&bytes[..6], b"\x93NUMPY");
+/// assert_eq!(read_npy(&bytes).unwrap(), a);
+/// assert!(read_npy(b"not an array").is_err());
+/// assert!(read_npy(&bytes[..bytes.len() - 1]).is_err());
+/// ```
 pub fn read_npy(bytes: &[u8]) -> Result<NpyArray, NpyError> {
     let fmt = |m: &str| NpyError::Format(m.to_string());
     if bytes.len() < 10 || &bytes[..6] != MAGIC {

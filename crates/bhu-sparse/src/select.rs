@@ -30,6 +30,16 @@ fn descending_key(v: f64) -> u64 {
 ///
 /// The n-th largest score t is found by quickselect on order-preserving integer keys; then one
 /// pass in index order takes every score above t and the first ties equal to t.
+///
+/// ```
+/// use bhu_sparse::select::select_top_k;
+///
+/// // κ = 0.5 of 6 pixels keeps ⌊0.5·6⌋ = 3: 0.9, 0.8 and the first of the tied 0.5s.
+/// let kept = select_top_k(&[0.1, 0.9, 0.5, 0.8, 0.5, 0.2], 0.5).unwrap();
+/// assert_eq!(kept, vec![1, 2, 3]);
+/// assert!(select_top_k(&[0.1, f64::NAN], 0.5).is_err());
+/// assert!(select_top_k(&[0.1, 0.2], 0.0).is_err());
+/// ```
 pub fn select_top_k(scores: &[f64], kappa: f64) -> Result<Vec<u32>, SparseError> {
     let (mut keys, mut out) = (Vec::new(), Vec::new());
     select_top_k_into(scores, kappa, &mut keys, &mut out)?;
