@@ -917,10 +917,59 @@ fn show_writes_a_png_of_the_given_sample() {
         &["--sample", &sample_token(1, SAMPLES - 1)],
         &dir.path().join("last.png"),
     );
-    show(
+}
+
+#[test]
+fn show_range_scales_the_bev_and_leaves_the_camera_views() {
+    let dir = tmp();
+    let third = sample_token(0, 2);
+    let decode = |b: &[u8]| {
+        image::load_from_memory_with_format(b, image::ImageFormat::Png)
+            .unwrap()
+            .to_rgb8()
+    };
+    let long = decode(&show(
+        &["--sample", &third, "--range", "long"],
+        &dir.path().join("long.png"),
+    ));
+    let short = decode(&show(
         &["--sample", &third, "--range", "short"],
         &dir.path().join("short.png"),
+    ));
+    assert_eq!(long.dimensions(), short.dimensions());
+    // The camera views (rows 30 … 254 of the picture) do not depend on the BEV range.
+    for y in 30..255 {
+        for x in 0..long.width() {
+            assert_eq!(long.get_pixel(x, y), short.get_pixel(x, y), "({x}, {y})");
+        }
+    }
+    // The segmentation panel is 400 × 400 px at row 295, 2 × 2 px per cell. Short covers
+    // [−25, 25] m at 0.25 m, long [−50, 50] m at 0.5 m: the vehicles within 25 m fill 4× as
+    // many pixels in short as they do in the central half of long, less the coarser grid's
+    // extra edge cells (its boxes cover ≈ 15–20 % more area; measured ratio ≈ 3.3).
+    let blue = |img: &image::RgbImage, x0: u32, x1: u32, y0: u32, y1: u32| {
+        (y0..y1)
+            .flat_map(|y| (x0..x1).map(move |x| (x, y)))
+            .filter(|&(x, y)| img.get_pixel(x, y).0 == [40, 90, 200])
+            .count()
+    };
+    let in_long = blue(&long, 100, 300, 395, 595);
+    let in_short = blue(&short, 0, 400, 295, 695);
+    let outside_long = blue(&long, 0, 400, 295, 695) - in_long;
+    assert!(
+        in_long > 0,
+        "no vehicle within 25 m of the ego in this sample"
     );
+    assert!(
+        outside_long > 0,
+        "no vehicle beyond 25 m: the long range shows nothing more"
+    );
+    let ratio = in_short as f64 / in_long as f64;
+    assert!(
+        (3.0..=5.0).contains(&ratio),
+        "short {in_short} px vs long {in_long} px inside 25 m: ratio {ratio}"
+    );
+    eprintln!("range: short {in_short} px, long {in_long} px inside 25 m (ratio {ratio:.2}), {outside_long} px beyond");
 }
 
 #[test]
