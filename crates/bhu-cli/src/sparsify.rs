@@ -157,12 +157,25 @@ pub fn run(a: &SparsifyArgs) -> Result<()> {
     }
 }
 
+/// Largest bit depth M of a transmitted value (the packet format's 16-bit values).
+const MAX_BITS: u8 = 16;
+/// Largest reconstruction distance factor σ, pixels (the window grows as 3σ).
+const MAX_SIGMA_PX: f32 = 100.0;
+/// Largest side of `--resize`, pixels.
+const MAX_RESIZE_SIDE: u32 = 16384;
+
 fn recon_params(a: &SparsifyArgs) -> Result<ReconParams> {
-    if !(1..=16).contains(&a.bits) {
-        bail!("--bits must be 1..=16 bits per value, got {}", a.bits);
+    if !(1..=MAX_BITS).contains(&a.bits) {
+        bail!(
+            "--bits must be 1..={MAX_BITS} bits per value, got {}",
+            a.bits
+        );
     }
-    if !(a.sigma.is_finite() && a.sigma > 0.0 && a.sigma <= 100.0) {
-        bail!("--sigma must be in (0, 100] pixels, got {}", a.sigma);
+    if !(a.sigma.is_finite() && a.sigma > 0.0 && a.sigma <= MAX_SIGMA_PX) {
+        bail!(
+            "--sigma must be in (0, {MAX_SIGMA_PX}] pixels, got {}",
+            a.sigma
+        );
     }
     Ok(ReconParams {
         sigma: a.sigma,
@@ -235,8 +248,8 @@ fn parse_size(s: &str) -> Result<(u32, u32)> {
         .trim()
         .parse()
         .map_err(|_| anyhow!("--resize height '{h}' is not a number"))?;
-    if w == 0 || h == 0 || w > 16384 || h > 16384 {
-        bail!("--resize {w}x{h}: each side must be 1..=16384");
+    if w == 0 || h == 0 || w > MAX_RESIZE_SIDE || h > MAX_RESIZE_SIDE {
+        bail!("--resize {w}x{h}: each side must be 1..={MAX_RESIZE_SIDE}");
     }
     Ok((w, h))
 }

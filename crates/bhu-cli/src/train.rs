@@ -98,6 +98,9 @@ pub struct EvalArgs {
 }
 
 /// The burn device of `--device`.
+/// Steps of the running mean drawn over the per-step training loss.
+const LOSS_SMOOTHING_STEPS: usize = 20;
+
 pub fn device_of(name: &str) -> Result<Device> {
     match name {
         "cpu" => Ok(Device::flex()),
@@ -253,12 +256,12 @@ pub fn plot_run(run: &Path) -> Result<()> {
     if loss.is_empty() {
         return Ok(());
     }
-    // A running mean over 20 steps, so the trend is visible through per-sequence noise.
+    // A running mean, so the trend is visible through per-sequence noise.
     let smooth: Vec<(f64, f64)> = loss
         .iter()
         .enumerate()
         .map(|(i, &(x, _))| {
-            let lo = i.saturating_sub(19);
+            let lo = i.saturating_sub(LOSS_SMOOTHING_STEPS - 1);
             let w = &loss[lo..=i];
             (x, w.iter().map(|p| p.1).sum::<f64>() / w.len() as f64)
         })

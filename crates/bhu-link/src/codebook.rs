@@ -42,6 +42,18 @@ pub const STANDARD_N1_N2: &[(usize, usize)] = &[
     (16, 1),
 ];
 
+/// Sanity limits of a (non-standard) codebook configuration, far above TS 38.214's largest
+/// (32 ports, N1·O1 ≤ 64): antenna elements per panel side N1, N2.
+pub const MAX_PANEL_SIDE: usize = 32;
+/// Oversampling O1, O2.
+pub const MAX_OVERSAMPLING: usize = 1024;
+/// Ports P = 2·N1·N2.
+pub const MAX_PORTS: usize = 64;
+/// DFT beams along one axis, N·O.
+pub const MAX_BEAMS_PER_AXIS: usize = 1024;
+/// DFT beams in all, N1·O1·N2·O2 (each with its co-phasings: the codebook's memory bound).
+pub const MAX_BEAMS: usize = 16384;
+
 impl CodebookConfig {
     /// The standard configuration for `ports` (the first (N1, N2) of Table 5.2.2.2.1-2 for that P).
     pub fn for_ports(ports: usize) -> Result<Self, LinkError> {
@@ -92,12 +104,12 @@ impl CodebookConfig {
         if self.n1 == 0 || self.n2 == 0 || self.o1 == 0 || self.o2 == 0 {
             return bad(format!("codebook dimensions must be ≥ 1, got {self:?}"));
         }
-        if [self.n1, self.n2].iter().any(|&n| n > 32)
-            || [self.o1, self.o2].iter().any(|&o| o > 1024)
-            || self.ports() > 64
-            || self.n1 * self.o1 > 1024
-            || self.n2 * self.o2 > 1024
-            || self.n1 * self.o1 * self.n2 * self.o2 > 16384
+        if [self.n1, self.n2].iter().any(|&n| n > MAX_PANEL_SIDE)
+            || [self.o1, self.o2].iter().any(|&o| o > MAX_OVERSAMPLING)
+            || self.ports() > MAX_PORTS
+            || self.n1 * self.o1 > MAX_BEAMS_PER_AXIS
+            || self.n2 * self.o2 > MAX_BEAMS_PER_AXIS
+            || self.n1 * self.o1 * self.n2 * self.o2 > MAX_BEAMS
         {
             return bad(format!("codebook {self:?} is too large"));
         }

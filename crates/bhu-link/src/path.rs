@@ -139,9 +139,13 @@ pub fn subcarrier_offsets_hz(num_subcarriers: usize, spacing_hz: f64) -> Vec<f64
         .collect()
 }
 
+/// The normal cyclic prefix as a fraction of the useful symbol (TS 38.211 §5.3.1: 144·κ·2^−μ of
+/// 2048·κ·2^−μ samples, the symbols that do not start a half-subframe).
+pub const NORMAL_CP_FRACTION: f64 = 144.0 / 2048.0;
+
 /// OFDM symbol start times t_s = s·T_sym with T_sym = (1 + CP fraction)/Δf (normal CP ≈ 7 %).
 pub fn symbol_times_s(num_symbols: usize, spacing_hz: f64) -> Vec<f64> {
-    let t_sym = (1.0 + 144.0 / 2048.0) / spacing_hz;
+    let t_sym = (1.0 + NORMAL_CP_FRACTION) / spacing_hz;
     (0..num_symbols).map(|s| s as f64 * t_sym).collect()
 }
 
