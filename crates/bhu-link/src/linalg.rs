@@ -30,6 +30,10 @@ impl CMatrix {
         m
     }
 
+    /// A `rows × cols` matrix from row-major data.
+    ///
+    /// # Panics
+    /// If `data.len() != rows · cols`.
     pub fn from_rows(rows: usize, cols: usize, data: Vec<C64>) -> Self {
         assert_eq!(data.len(), rows * cols, "matrix data length");
         Self { rows, cols, data }
@@ -62,6 +66,9 @@ impl CMatrix {
     }
 
     /// Matrix product A·B.
+    ///
+    /// # Panics
+    /// If A's columns are not B's rows.
     pub fn matmul(&self, b: &CMatrix) -> Self {
         assert_eq!(self.cols, b.rows, "matmul shapes");
         let mut m = Self::zeros(self.rows, b.cols);
@@ -77,6 +84,9 @@ impl CMatrix {
     }
 
     /// A·x.
+    ///
+    /// # Panics
+    /// If `x.len()` is not A's column count.
     pub fn matvec(&self, x: &[C64]) -> Vec<C64> {
         assert_eq!(self.cols, x.len(), "matvec shapes");
         (0..self.rows)

@@ -92,6 +92,9 @@ pub fn ray_spatial_matrix(ray: &Ray, ends: &LinkEnds) -> Vec<C64> {
 /// - `subcarrier_offsets_hz`: `[K]`, `symbol_times_s`: `[S]`, `displacement_m`: the UAV's displacement
 ///   at each symbol time `[S]` (use zeros for a static UAV).
 /// - output: `[K][S][rx·tx]` flattened as `((k·S + s)·rx + r)·tx + t`.
+///
+/// # Panics
+/// If `displacement_m` does not hold one displacement per symbol time.
 pub fn frequency_response(
     rays: &[Ray],
     ends: &LinkEnds,

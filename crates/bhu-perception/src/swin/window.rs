@@ -9,6 +9,9 @@ use burn::tensor::Tensor;
 /// - `x`: `[batch, H, W, C]` with `H` and `W` multiples of `m`
 /// - returns `[batch · (H/m) · (W/m), m·m, C]`, windows in row-major order of their position
 ///   (batch outermost), tokens in row-major order inside each window
+///
+/// # Panics
+/// If `H` or `W` is not a multiple of `m`.
 pub fn window_partition(x: Tensor<4>, m: usize) -> Tensor<3> {
     let [b, h, w, c] = x.dims();
     assert!(
@@ -25,6 +28,9 @@ pub fn window_partition(x: Tensor<4>, m: usize) -> Tensor<3> {
 /// # Shapes
 /// - `windows`: `[batch · (H/m) · (W/m), m·m, C]`
 /// - returns `[batch, H, W, C]`
+///
+/// # Panics
+/// If a window does not hold m·m tokens or the window count does not tile `h` × `w`.
 pub fn window_reverse(windows: Tensor<3>, m: usize, h: usize, w: usize) -> Tensor<4> {
     let [bn, n, c] = windows.dims();
     assert_eq!(

@@ -110,7 +110,8 @@ impl Preprocess {
     /// Resizes and crops an RGB image (HWC, `width`×`height`×3 bytes) to
     /// `final_height`×`final_width`×3 (HWC), zero outside the resized image.
     ///
-    /// Panics if `rgb.len() != width·height·3`.
+    /// # Panics
+    /// If `rgb.len() != width·height·3`.
     pub fn apply_hwc(&self, rgb: &[u8], width: u32, height: u32) -> Vec<u8> {
         assert_eq!(rgb.len(), width as usize * height as usize * 3);
         let (rw, rh) = self.resize_dims(width, height);
@@ -139,7 +140,10 @@ impl Preprocess {
 }
 
 /// Pillow's `Image.resize(out_wh, BILINEAR)` of an HWC RGB image (`in_wh` = (width, height)),
-/// without cropping; returns HWC bytes. Panics if `src.len() != width·height·3`.
+/// without cropping; returns HWC bytes.
+///
+/// # Panics
+/// If `src.len() != width·height·3`.
 pub fn resize_rgb(src: &[u8], in_wh: (u32, u32), out_wh: (u32, u32)) -> Vec<u8> {
     let (iw, ih) = (in_wh.0 as usize, in_wh.1 as usize);
     assert_eq!(src.len(), iw * ih * 3);
