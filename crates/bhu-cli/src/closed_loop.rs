@@ -88,9 +88,7 @@ pub fn run_cmd(a: &RunArgs) -> Result<()> {
     let loaded = if perception == "none" {
         None
     } else {
-        let (cfg, model, weights) =
-            crate::train::load_perception(Path::new(perception), None, None, &device)?;
-        Some((cfg, model, sha256_file(&weights)?))
+        Some(load_perception_run(Path::new(perception), &device)?)
     };
     let s = run_with_progress(
         config,
@@ -107,6 +105,12 @@ pub fn run_cmd(a: &RunArgs) -> Result<()> {
 
 /// A loaded perception run: its configuration, the model and the weights' SHA-256.
 pub type LoadedPerception = (PerceptionConfig, BhuModel, String);
+
+/// A `bhu train` run (or its weights file) with the weights' SHA-256.
+pub fn load_perception_run(path: &Path, device: &Device) -> Result<LoadedPerception> {
+    let (cfg, model, weights) = crate::train::load_perception(path, None, None, device)?;
+    Ok((cfg, model, sha256_file(&weights)?))
+}
 
 /// Loads the policy for `config` and runs (or resumes) the loop into `out` with a progress bar.
 #[allow(clippy::too_many_arguments)]
@@ -155,7 +159,7 @@ pub fn run_with_progress(
 
 /// The configuration: the file, or the defaults (for `drl:RUN` with the run's environment,
 /// cameras and κ levels).
-fn loop_config(path: Option<&Path>, spec: &PolicySpec) -> Result<LoopConfig> {
+pub fn loop_config(path: Option<&Path>, spec: &PolicySpec) -> Result<LoopConfig> {
     if let Some(p) = path {
         return LoopConfig::from_file(p).with_context(|| format!("--config {}", p.display()));
     }

@@ -107,7 +107,7 @@ pub fn run(a: &DemoArgs) -> Result<()> {
 /// the link and packets only), then its report.
 fn loop_stage(a: &DemoArgs, dataset: &Path) -> Result<()> {
     use bhu_loop::config::LoopConfig;
-    use bhu_loop::policy::{run_table, PolicySpec};
+    use bhu_loop::policy::PolicySpec;
     let root = a.checkpoints.clone().unwrap_or_else(default_checkpoints);
     let root = root.canonicalize().unwrap_or(root);
     let (perception_dir, agent_dir) = (root.join("perception-nano"), root.join("agent-l03"));
@@ -115,35 +115,28 @@ fn loop_stage(a: &DemoArgs, dataset: &Path) -> Result<()> {
     let device = bhu_perception::Device::flex();
     let shipped = perception_dir.join("model.safetensors").is_file()
         && agent_dir.join("q.safetensors").is_file();
-    let mut config = LoopConfig {
+    let spec: PolicySpec = if shipped {
+        PolicySpec::Drl(agent_dir.clone())
+    } else {
+        PolicySpec::Fixed("0,1,2,3@0.25".into())
+    };
+    // The agent's own environment, cameras and κ levels (or the defaults), on the demo's scene.
+    let config = LoopConfig {
         split: "all".into(),
         seed: a.seed,
-        ..LoopConfig::default()
+        ..crate::closed_loop::loop_config(None, &spec)?
     };
     let loaded = if shipped {
-        let (cfg, model, weights) =
-            crate::train::load_perception(&perception_dir, None, None, &device)?;
-        let agent_cfg = bhu_opt::agent::OptConfig::from_file(&agent_dir.join("config.toml"))?;
-        let table = run_table(&agent_dir)?;
-        config.env = agent_cfg.env;
-        config.cameras = table.index.cameras.clone();
-        config.kappas = table.index.space.kappas.clone();
-        Some((
-            cfg,
-            model,
-            bhu_opt::utility::compute::sha256_file(&weights)?,
-        ))
+        Some(crate::closed_loop::load_perception_run(
+            &perception_dir,
+            &device,
+        )?)
     } else {
         println!(
             "\nThe closed loop: no shipped checkpoints in {} — it runs with every UAV at κ = 0.25 and reports link and packet figures only.",
             root.display()
         );
         None
-    };
-    let spec: PolicySpec = if shipped {
-        PolicySpec::Drl(agent_dir.clone())
-    } else {
-        PolicySpec::Fixed("0,1,2,3@0.25".into())
     };
     if shipped {
         println!(

@@ -8,16 +8,15 @@ mod common;
 use common::{fails, ok, tmp};
 use std::process::Command;
 
-const LOOP: &str = r#"
-cameras = [0, 2]
-kappas = [0.1, 0.25]
-split = "all"
-[env.link]
-uav_tx_power_dbm = -20.0
-subcarriers = 12
-symbols = 2
-uav_positions_m = [[-25.0, -25.0, 50.0], [25.0, 25.0, 50.0]]
-"#;
+/// The text of `<pre id="ID">` in a DOM dump.
+fn pre<'a>(dom: &'a str, id: &str) -> &'a str {
+    dom.split(&format!(r#"<pre id="{id}">"#))
+        .nth(1)
+        .unwrap_or("")
+        .split("</pre>")
+        .next()
+        .unwrap_or("")
+}
 
 fn chromium() -> Option<&'static str> {
     ["chromium", "chromium-browser", "google-chrome"]
@@ -36,7 +35,7 @@ fn report_is_self_contained_and_its_slider_works_in_a_browser() {
     let data = dir.path().join("data");
     bhu_scene::nuscenes::fixture::write_tiny_dataset(&data).unwrap();
     let perc = common::tiny_perception_run(&dir.path().join("perc"), 5);
-    let config = common::write(dir.path(), "loop.toml", LOOP);
+    let config = common::write(dir.path(), "loop.toml", common::TINY_LOOP);
     let out = dir.path().join("out");
     ok(
         &[
@@ -121,22 +120,12 @@ fn report_is_self_contained_and_its_slider_works_in_a_browser() {
     assert!(
         dom.contains(r#"<pre id="errors"></pre>"#),
         "script errors in the page: {}",
-        dom.split(r#"<pre id="errors">"#)
-            .nth(1)
-            .unwrap_or("")
-            .split("</pre>")
-            .next()
-            .unwrap_or("")
+        pre(&dom, "errors")
     );
     assert!(
         dom.contains(r#"<pre id="selftest">SELFTEST PASS</pre>"#),
         "the page's self-test did not pass: {}",
-        dom.split(r#"<pre id="selftest">"#)
-            .nth(1)
-            .unwrap_or("")
-            .split("</pre>")
-            .next()
-            .unwrap_or("")
+        pre(&dom, "selftest")
     );
     let shot = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("report-screenshot.png");
     let _ = std::fs::remove_file(&shot);

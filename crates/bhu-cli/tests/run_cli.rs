@@ -6,17 +6,7 @@ mod common;
 use common::{fails, ok, ok_json, tmp};
 use std::path::Path;
 
-/// Two UAVs on a small link, every scene of the fixture.
-const LOOP: &str = r#"
-cameras = [0, 2]
-kappas = [0.1, 0.25]
-split = "all"
-[env.link]
-uav_tx_power_dbm = -20.0
-subcarriers = 12
-symbols = 2
-uav_positions_m = [[-25.0, -25.0, 50.0], [25.0, 25.0, 50.0]]
-"#;
+use common::TINY_LOOP as LOOP;
 
 fn setup(dir: &Path) -> (String, String, String) {
     let data = dir.join("data");
@@ -29,6 +19,23 @@ fn setup(dir: &Path) -> (String, String, String) {
         run.display().to_string(),
         config.display().to_string(),
     )
+}
+
+/// The fixture's 2 scenes with `samples` key frames each, written to `root`.
+fn fixture_with_samples(root: &Path, samples: usize) -> std::path::PathBuf {
+    use bhu_scene::nuscenes::fixture::{tiny_scenes, write_dataset, FixtureOptions};
+    let o = FixtureOptions {
+        samples,
+        ..Default::default()
+    };
+    write_dataset(
+        root,
+        bhu_scene::nuscenes::DEFAULT_VERSION,
+        &tiny_scenes(&o),
+        o.style,
+    )
+    .unwrap();
+    root.to_path_buf()
 }
 
 fn without_timing(mut v: serde_json::Value) -> serde_json::Value {
@@ -188,18 +195,7 @@ fn bad_input_fails_in_one_line_and_writes_nothing() {
     bad_shard.extend(["--shard".into(), "2/2".into()]);
     run(bad_shard, &["shard"]);
     // A dataset whose scenes are too short for one 7-sample sequence.
-    let short = dir.path().join("short");
-    let o2 = bhu_scene::nuscenes::fixture::FixtureOptions {
-        samples: 5,
-        ..Default::default()
-    };
-    bhu_scene::nuscenes::fixture::write_dataset(
-        &short,
-        bhu_scene::nuscenes::DEFAULT_VERSION,
-        &bhu_scene::nuscenes::fixture::tiny_scenes(&o2),
-        o2.style,
-    )
-    .unwrap();
+    let short = fixture_with_samples(&dir.path().join("short"), 5);
     run(
         args(&perc, "random", short.to_str().unwrap(), &config),
         &["no scene with a full 7-sample sequence"],
@@ -211,19 +207,9 @@ fn a_run_killed_with_sigkill_resumes_to_the_uninterrupted_summary() {
     let dir = tmp();
     let (_, perc, config) = setup(dir.path());
     // Two long scenes (16 frames each), so that the kill lands inside the second one.
-    let data = dir.path().join("long");
-    let o = bhu_scene::nuscenes::fixture::FixtureOptions {
-        samples: 20,
-        ..Default::default()
-    };
-    bhu_scene::nuscenes::fixture::write_dataset(
-        &data,
-        bhu_scene::nuscenes::DEFAULT_VERSION,
-        &bhu_scene::nuscenes::fixture::tiny_scenes(&o),
-        o.style,
-    )
-    .unwrap();
-    let data = data.display().to_string();
+    let data = fixture_with_samples(&dir.path().join("long"), 20)
+        .display()
+        .to_string();
     let whole = dir.path().join("whole");
     let killed = dir.path().join("killed");
     let args = |out: &Path| -> Vec<String> {

@@ -168,6 +168,26 @@ pub fn parse_action(text: &str, space: &ActionSpace) -> Result<usize, LoopError>
     Ok(space.index(&action)?)
 }
 
+/// Checks that a utility table's cameras and κ levels are the loop's.
+fn check_space(
+    table: &UtilityTable,
+    space: &ActionSpace,
+    cameras: &[usize],
+    dir: &Path,
+    what: &str,
+) -> Result<(), LoopError> {
+    if table.index.space != *space || table.index.cameras != cameras {
+        return Err(inv(format!(
+            "{}: {what} cameras {:?} with κ {:?}, the loop has cameras {cameras:?} with κ {:?}",
+            dir.display(),
+            table.index.cameras,
+            table.index.space.kappas,
+            space.kappas
+        )));
+    }
+    Ok(())
+}
+
 /// A utility table with its rows by present-frame sample token.
 pub struct TableLookup {
     /// The table.
@@ -179,15 +199,7 @@ impl TableLookup {
     /// Loads a merged table and checks its action space against the loop's.
     pub fn load(dir: &Path, space: &ActionSpace, cameras: &[usize]) -> Result<Self, LoopError> {
         let table = UtilityTable::load(dir)?;
-        if table.index.space != *space || table.index.cameras != cameras {
-            return Err(inv(format!(
-                "{}: the table's UAVs (cameras {:?}) and κ levels {:?} differ from the loop's (cameras {cameras:?}, κ {:?})",
-                dir.display(),
-                table.index.cameras,
-                table.index.space.kappas,
-                space.kappas
-            )));
-        }
+        check_space(&table, space, cameras, dir, "the table is for")?;
         let rows = table
             .index
             .sequences
@@ -229,8 +241,8 @@ pub enum Policy {
 
 /// What a policy sees of a frame besides its [`FrameTable`].
 pub struct FrameContext<'a> {
-    /// The sample token of the utility row that describes this frame (its own sequence's t0,
-    /// or the scene's first one before the first prediction).
+    /// The sample token of the utility row that describes this frame
+    /// ([`row_token`](crate::run::row_token)).
     pub row_token: &'a str,
     /// Keys of the frame's random draws: (scene ordinal, sample index).
     pub key: [u64; 2],
@@ -278,15 +290,7 @@ impl Policy {
             PolicySpec::Drl(run) => {
                 let (agent, _, state) = Agent::load(run, device)?;
                 let table = run_table(run)?;
-                if table.index.space != *space || table.index.cameras != cameras {
-                    return Err(inv(format!(
-                        "{}: the agent decides for cameras {:?} with κ {:?}, the loop has cameras {cameras:?} with κ {:?}",
-                        run.display(),
-                        table.index.cameras,
-                        table.index.space.kappas,
-                        space.kappas
-                    )));
-                }
+                check_space(&table, space, cameras, run, "the agent decides for")?;
                 if let Some(sha) = perception_sha256 {
                     if state.dims.utility_checkpoint_sha256 != sha {
                         return Err(inv(format!(
@@ -358,7 +362,6 @@ impl Policy {
         match self {
             Policy::Drl { agent, env } => {
                 env.frames = vec![frame];
-                agent.check_env(env)?;
                 let noise = ctx.key[0].wrapping_mul(1_000_003).wrapping_add(ctx.key[1]);
                 let (action, codewords) = agent.decide(env, 0, ctx.seed.wrapping_add(noise));
                 Ok(Decision { action, codewords })

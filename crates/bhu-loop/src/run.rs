@@ -544,8 +544,7 @@ pub fn run(
             .iter()
             .flat_map(|&o| {
                 let samples = scene_samples(&scenes[o].1);
-                (0..loop_frames(samples.len()))
-                    .map(move |s| samples[s.max(INPUT_FRAMES - 1)].clone())
+                (0..loop_frames(samples.len())).map(move |s| row_token(&samples, s).to_string())
             })
             .collect();
         let first = scenes[o].1[0].start;
@@ -671,9 +670,9 @@ fn samples_sha256(scenes: &[(String, Vec<Sequence>)]) -> String {
 
 /// What the server holds of one UAV's image of one frame.
 struct Arrival {
-    image: Image,
-    mask: Vec<u8>,
     arrives_at: usize,
+    /// The received pixels and mask, until the image stages have run on them.
+    pixels: Option<(Image, Vec<u8>)>,
     /// Its per-image stages (bin logits, features), computed once for the three predictions.
     lifted: Option<(Tensor<4>, Tensor<4>)>,
 }
@@ -686,6 +685,12 @@ struct Observed {
     packets: Vec<Vec<Vec<u8>>>,
     originals: Vec<Image>,
     importance: Vec<f32>,
+}
+
+/// The sample token of the utility row that describes frame `s` of a scene: the present frame
+/// of its own sequence, or the scene's first sequence's before the first prediction.
+pub fn row_token(samples: &[String], s: usize) -> &str {
+    &samples[s.max(INPUT_FRAMES - 1)]
 }
 
 /// A scene's samples: the first sequence, then each next one's last sample.
@@ -812,7 +817,7 @@ impl<'a> Stepper<'a> {
             } = self.observe(ordinal, name, &samples, first, s, &mut time)?;
             // 3. Decision.
             let t = Instant::now();
-            let row_token = &samples[(s).max(INPUT_FRAMES - 1)];
+            let row_token = row_token(&samples, s);
             let link = LinkView {
                 space: &space,
                 codebook: &self.codebook,
@@ -900,14 +905,16 @@ impl<'a> Stepper<'a> {
                     &recon,
                     None,
                 )?;
-                if let Some(at) = arrives_at.filter(|&at| at < s + INPUT_FRAMES) {
+                // Kept only for the predictions that can still use it.
+                let usable =
+                    arrives_at.filter(|&at| at < s + INPUT_FRAMES && self.job.perception.is_some());
+                if let Some(at) = usable {
                     let (image, mask) = received_image(&packet);
                     held.insert(
                         (s, uav),
                         Arrival {
-                            image,
-                            mask,
                             arrives_at: at,
+                            pixels: Some((image, mask)),
                             lifted: None,
                         },
                     );
@@ -1065,25 +1072,23 @@ impl<'a> Stepper<'a> {
                 }
             }
         }
-        let fresh: Vec<(usize, usize)> = keys
-            .iter()
-            .filter(|(_, sample, slot)| held[&(*sample, *slot)].lifted.is_none())
-            .map(|&(_, sample, slot)| (sample, slot))
-            .collect();
-        let new_images: Vec<ReceivedImage> = fresh
-            .iter()
-            .map(|key| {
-                let a = &held[key];
-                ReceivedImage {
-                    image: a.image.clone(),
-                    mask: a.mask.clone(),
-                    uav: c.cameras[key.1],
+        // The held images not yet through the image stages give up their pixels to them.
+        let mut fresh = Vec::new();
+        let mut new_images = Vec::new();
+        for &(_, sample, slot) in &keys {
+            if let Some((image, mask)) = held.get_mut(&(sample, slot)).and_then(|a| a.pixels.take())
+            {
+                fresh.push((sample, slot));
+                new_images.push(ReceivedImage {
+                    image,
+                    mask,
+                    uav: c.cameras[slot],
                     frame: 0,
                     intrinsics: [[0.0; 3]; 3],
                     extrinsics: [[0.0; 4]; 4],
-                }
-            })
-            .collect();
+                });
+            }
+        }
         let lifted_new = p
             .model
             .lift_received(&new_images, example.height, example.width)

@@ -199,3 +199,16 @@ pub fn tiny_perception_run(dir: &Path, seed: u64) -> PathBuf {
     save_safetensors(&model, &dir.join("model.safetensors")).unwrap();
     dir.to_path_buf()
 }
+
+/// A closed-loop configuration for the fixture: 2 UAVs (cameras 0 and 2) on a small link, every
+/// scene.
+pub const TINY_LOOP: &str = r#"
+cameras = [0, 2]
+kappas = [0.1, 0.25]
+split = "all"
+[env.link]
+uav_tx_power_dbm = -20.0
+subcarriers = 12
+symbols = 2
+uav_positions_m = [[-25.0, -25.0, 50.0], [25.0, 25.0, 50.0]]
+"#;
