@@ -62,13 +62,13 @@ pub fn run(a: &DemoArgs) -> Result<()> {
             "  {:>3} {:>4} {:>8} {:>12} {:>8} {:>10} {:>10} {:>11}",
             "UAV", "LoS", "PL dB", "(i11,i12,i2)", "SINR dB", "bit/s/Hz", "Mbit/s", "latency ms"
         );
-        for u in 0..joint.rates.len() {
+        for (u, ls) in fr.iter().enumerate().take(joint.rates.len()) {
             let c = &s.codebook.codewords[joint.codewords[u]];
             println!(
                 "  {:>3} {:>4} {:>8.1} {:>12} {:>8.2} {:>10.3} {:>10.3} {:>11.2}",
                 u,
-                if fr.large_scale[u].los { "yes" } else { "no" },
-                fr.large_scale[u].pathloss_db + fr.large_scale[u].shadow_fading_db,
+                if ls.los { "yes" } else { "no" },
+                ls.pathloss_db + ls.shadow_fading_db,
                 format!("({},{},{})", c.i11, c.i12, c.i2),
                 joint.sinr_db[u],
                 joint.rates[u],

@@ -19,7 +19,9 @@ use bhu_sparse::importance::ImportanceMap;
 use bhu_sparse::recon::ReconParams;
 use bhu_sparse::score::ScoreKind;
 
-use crate::output::{ensure_dir, parse_list, print_json, progress, write_atomic, write_json};
+use crate::output::{
+    check_memory, ensure_dir, parse_list, print_json, progress, write_atomic, write_json,
+};
 
 /// File of the network configuration in a run directory.
 const CONFIG_FILE: &str = "importance.json";
@@ -128,7 +130,18 @@ fn open(data: &Path) -> Result<Dataset> {
     Dataset::open(data).with_context(|| format!("opening the dataset {}", data.display()))
 }
 
+/// Refuses to hold more images (RGB and vehicle mask at the network's input size) than the
+/// memory limit allows.
+fn check_images_fit(images: usize) -> Result<()> {
+    check_memory(
+        &format!("holding {images} images"),
+        images as u128 * (4 * IMAGE_HEIGHT * IMAGE_WIDTH) as u128,
+        "lower --max-images",
+    )
+}
+
 fn load_all(ds: &Dataset, refs: &[FrameRef], what: &str) -> Result<Vec<Frame>> {
+    check_images_fit(refs.len())?;
     let bar = progress(refs.len() as u64, what);
     let mut out = Vec::with_capacity(refs.len());
     for f in refs {
@@ -177,6 +190,14 @@ fn run_train(a: &TrainArgs) -> Result<()> {
     if !(a.lr.is_finite() && a.lr > 0.0) {
         bail!("--lr must be positive, got {}", a.lr);
     }
+    check_memory(
+        &format!(
+            "training with --channels {} and --batch-size {}",
+            a.channels, a.batch_size
+        ),
+        cfg.training_memory_bytes(opts.batch_size, IMAGE_HEIGHT, IMAGE_WIDTH),
+        "use fewer or narrower --channels, or a smaller --batch-size",
+    )?;
     refuse_non_empty(&a.out)?;
     let ds = open(&a.data)?;
     let refs = spread(&frames(&ds, Split::Train), a.max_images);

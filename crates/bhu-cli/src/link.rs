@@ -14,8 +14,9 @@ use bhu_link::policy::{first_symbols, link_policies, PrecoderOutcome};
 use bhu_link::search::{
     best_single, exhaustive_search, Objective, SearchProblem, DEFAULT_MAX_COMBINATIONS,
 };
+use bhu_link::tr38901::LargeScale;
 use bhu_link::C64;
-use bhu_npy::{NpyArray, NpyData};
+use bhu_npy::NpyData;
 use clap::{Args, Subcommand, ValueEnum};
 use serde_json::{json, Value};
 use std::fmt::Write as _;
@@ -305,30 +306,6 @@ fn channel(a: &ChannelArgs) -> Result<()> {
             a.out.display()
         );
     }
-    let per_frame = cfg.uav_positions_m.len()
-        * cfg.subcarriers
-        * cfg.symbols
-        * cfg.bs_array.ports()
-        * cfg.uav_array.ports();
-    let bytes = (per_frame as u128) * (a.frames as u128) * 16;
-    if bytes > 8 << 30 {
-        bail!(
-            "{} frames would need {:.1} GiB; generate fewer frames per file",
-            a.frames,
-            bytes as f64 / (1u64 << 30) as f64
-        );
-    }
-    let sim = ChannelSimulator::new(cfg.clone(), a.seed)?;
-    let bar = progress(a.frames as u64, "channel");
-    let mut data = Vec::with_capacity(per_frame * a.frames);
-    let mut frames = Vec::new();
-    for f in 0..a.frames {
-        let fr = sim.frame(f)?;
-        frames.push(frame_meta(f, &fr, &cfg));
-        data.extend_from_slice(&fr.channel.data);
-        bar.inc(1);
-    }
-    bar.finish_and_clear();
     let shape = vec![
         a.frames,
         cfg.uav_positions_m.len(),
@@ -337,8 +314,19 @@ fn channel(a: &ChannelArgs) -> Result<()> {
         cfg.bs_array.ports(),
         cfg.uav_array.ports(),
     ];
-    let array = NpyArray::new(shape.clone(), NpyData::C128(data))?;
-    let meta = json!({
+    // Frames are streamed to the file (memory stays one frame); the file must fit on the disk.
+    let file_bytes = cfg.frame_channel_bytes() as u128 * a.frames as u128;
+    if let Some(dir) = a.out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        ensure_dir(dir)?;
+    }
+    crate::output::check_disk(
+        &a.out,
+        file_bytes,
+        &format!("--frames {}", a.frames),
+        "generate fewer frames per file",
+    )?;
+    let sim = ChannelSimulator::new(cfg.clone(), a.seed)?;
+    let head = json!({
         "file": a.out.file_name().map(|s| s.to_string_lossy().into_owned()),
         "shape": shape,
         "axes": ["frame", "uav", "subcarrier", "symbol", "rx", "tx"],
@@ -351,17 +339,31 @@ fn channel(a: &ChannelArgs) -> Result<()> {
         "subcarrier_spacing_hz": cfg.subcarrier_spacing_hz,
         "frame_interval_s": cfg.frame_interval_s,
         "seed": a.seed,
-        "frames": frames,
         "config": serde_json::to_value(&cfg)?,
     });
-    if let Some(dir) = a.out.parent().filter(|d| !d.as_os_str().is_empty()) {
-        ensure_dir(dir)?;
+    // Both files are streamed, a frame at a time, so memory stays flat in the frame count: the
+    // sidecar is its head, then "frames": [...] written as they come. Each file appears under
+    // its name only when complete; the sidecar goes if the array cannot be put in place.
+    let head = serde_json::to_string_pretty(&head)?;
+    let head = head.strip_suffix("\n}").unwrap_or(&head);
+    let mut sidecar = bhu_npy::AtomicFile::create(sidecar_path(&a.out))?;
+    sidecar.write_all(format!("{head},\n  \"frames\": [").as_bytes())?;
+    let bar = progress(a.frames as u64, "channel");
+    let mut writer = bhu_npy::NpyC128Writer::create(&a.out, &shape)?;
+    for f in 0..a.frames {
+        let fr = sim.frame(f)?;
+        let sep = if f == 0 { "\n    " } else { ",\n    " };
+        let meta = serde_json::to_string(&frame_meta(f, &fr, &cfg))?;
+        sidecar.write_all(format!("{sep}{meta}").as_bytes())?;
+        writer.push_c128(&fr.channel.data)?;
+        bar.inc(1);
     }
-    // Sidecar first, then the array; if the array cannot be written, the sidecar goes too.
-    write_json(&sidecar_path(&a.out), &meta)?;
-    if let Err(e) = write_atomic(&a.out, &bhu_npy::to_npy_bytes(&array)) {
+    bar.finish_and_clear();
+    sidecar.write_all(b"\n  ]\n}\n")?;
+    sidecar.commit()?;
+    if let Err(e) = writer.finish() {
         let _ = std::fs::remove_file(sidecar_path(&a.out));
-        return Err(e);
+        return Err(e).with_context(|| format!("writing {}", a.out.display()));
     }
     eprintln!(
         "wrote {} ({} frames, σ² = {:.3e} W) and {}",
@@ -734,7 +736,9 @@ pub struct PolicyFrame {
 /// Summary of a simulation, for the demo's table.
 #[derive(Clone, Debug)]
 pub struct SimulationSummary {
-    pub frames: Vec<(Frame, Vec<PolicyFrame>, bounds::BoundsReport)>,
+    /// Per frame: every link's large-scale state, the policies' outcomes and the bounds (the
+    /// channel itself is not kept, so memory grows by about a kilobyte per frame).
+    pub frames: Vec<(Vec<LargeScale>, Vec<PolicyFrame>, bounds::BoundsReport)>,
     pub noise_var: f64,
     pub bandwidth_hz: f64,
     pub bits: f64,
@@ -753,6 +757,11 @@ impl PolicyFrame {
         }
     }
 }
+
+/// Memory a simulated frame keeps per UAV until the outputs are written (its large-scale state,
+/// the policies' codewords, rates, SINRs and latencies, and the CSV rows), bytes; an upper
+/// estimate (measured: the resident set grows by 31 KB per 4-UAV frame).
+const SIMULATED_BYTES_PER_UAV_FRAME: u128 = 8192;
 
 /// Runs the simulation and writes its outputs; returns the per-frame results.
 pub fn simulate(a: &SimulateArgs) -> Result<SimulationSummary> {
@@ -777,6 +786,11 @@ pub fn simulate(a: &SimulateArgs) -> Result<SimulationSummary> {
             bandwidth_hz,
         },
     };
+    crate::output::check_memory(
+        &format!("--frames {}", a.frames),
+        a.frames as u128 * (n as u128 * SIMULATED_BYTES_PER_UAV_FRAME + 256),
+        "simulate fewer frames per run",
+    )?;
     let t0 = std::time::Instant::now();
     let bar = progress(a.frames as u64, "simulate");
     let mut frames = Vec::with_capacity(a.frames);
@@ -808,7 +822,7 @@ pub fn simulate(a: &SimulateArgs) -> Result<SimulationSummary> {
             &vec![1.0; n],
             noise_var,
         )?;
-        frames.push((fr, policies, b));
+        frames.push((fr.large_scale, policies, b));
         bar.inc(1);
     }
     bar.finish_and_clear();
@@ -839,8 +853,7 @@ fn write_simulation(
     );
     for (f, (fr, policies, b)) in s.frames.iter().enumerate() {
         for p in policies {
-            for u in 0..p.rates.len() {
-                let ls = &fr.large_scale[u];
+            for (u, ls) in fr.iter().enumerate().take(p.rates.len()) {
                 let c = &s.codebook.codewords[p.codewords[u]];
                 let _ = writeln!(
                     per_uav,

@@ -8,6 +8,49 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     bhu_npy::write_atomic(path, bytes).with_context(|| format!("writing {}", path.display()))
 }
 
+/// Writes a set of files so that either all of them are written or none is changed: targets
+/// that are folders are refused first, every file is written to a temporary sibling, and only
+/// when all are on disk are they renamed into place (if a rename still fails, the files this call
+/// already put in place are removed).
+pub fn write_all_atomic(files: &[(std::path::PathBuf, Vec<u8>)]) -> Result<()> {
+    for (path, _) in files {
+        if path.is_dir() {
+            anyhow::bail!("cannot write {}: it is a folder", path.display());
+        }
+    }
+    let tmp_of = |path: &Path| {
+        let name = path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "out".into());
+        path.with_file_name(format!(".{name}.set{}", std::process::id()))
+    };
+    let mut temps = Vec::with_capacity(files.len());
+    for (path, bytes) in files {
+        let tmp = tmp_of(path);
+        if let Err(e) = std::fs::write(&tmp, bytes) {
+            let _ = std::fs::remove_file(&tmp);
+            for t in &temps {
+                let _ = std::fs::remove_file(t);
+            }
+            return Err(e).with_context(|| format!("writing {}", path.display()));
+        }
+        temps.push(tmp);
+    }
+    for (i, ((path, _), tmp)) in files.iter().zip(&temps).enumerate() {
+        if let Err(e) = std::fs::rename(tmp, path) {
+            for (p, _) in &files[..i] {
+                let _ = std::fs::remove_file(p);
+            }
+            for t in &temps[i..] {
+                let _ = std::fs::remove_file(t);
+            }
+            return Err(e).with_context(|| format!("writing {}", path.display()));
+        }
+    }
+    Ok(())
+}
+
 /// Pretty JSON of `value` to `path`.
 pub fn write_json(path: &Path, value: &serde_json::Value) -> Result<()> {
     let mut text = serde_json::to_string_pretty(value)?;
@@ -24,6 +67,136 @@ pub fn print_json(value: &serde_json::Value) -> Result<()> {
 /// Creates `dir` (and parents) with a clear message on failure.
 pub fn ensure_dir(dir: &Path) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating directory {}", dir.display()))
+}
+
+/// Environment variable that sets [`memory_limit_bytes`], in GB (10⁹ bytes).
+pub const MEMORY_LIMIT_ENV: &str = "BHU_MEMORY_LIMIT_GB";
+
+/// Default ceiling of [`memory_limit_bytes`]: 16 GB.
+pub const DEFAULT_MEMORY_LIMIT_BYTES: u64 = 16_000_000_000;
+
+/// The memory one command may plan for buffers whose size comes from its options or input:
+/// `BHU_MEMORY_LIMIT_GB` when set (a positive number), else half of the machine's memory
+/// (`/proc/meminfo`) and at most 16 GB (16 GB where the machine's memory is unknown).
+pub fn memory_limit_bytes() -> Result<u64> {
+    if let Ok(text) = std::env::var(MEMORY_LIMIT_ENV) {
+        let gb: f64 = text
+            .trim()
+            .parse()
+            .ok()
+            .filter(|g: &f64| g.is_finite() && *g > 0.0)
+            .ok_or_else(|| {
+                anyhow::anyhow!("{MEMORY_LIMIT_ENV}={text:?}: give a positive number of GB")
+            })?;
+        return Ok((gb * 1e9) as u64);
+    }
+    let total = std::fs::read_to_string("/proc/meminfo").ok().and_then(|m| {
+        m.lines()
+            .find_map(|l| l.strip_prefix("MemTotal:"))
+            .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<u64>().ok())
+            .map(|kb| kb * 1024)
+    });
+    Ok(total.map_or(DEFAULT_MEMORY_LIMIT_BYTES, |t| {
+        (t / 2).min(DEFAULT_MEMORY_LIMIT_BYTES)
+    }))
+}
+
+/// Refuses work whose estimated memory `bytes` is above [`memory_limit_bytes`], before anything
+/// is allocated: the message names `what` (the option and its value), the estimate, the limit
+/// and `advice`.
+pub fn check_memory(what: &str, bytes: u128, advice: &str) -> Result<()> {
+    let limit = memory_limit_bytes()?;
+    if bytes > limit as u128 {
+        anyhow::bail!(
+            "{what} needs about {:.1} GB of memory, above the limit of {:.1} GB: {advice} (or \
+             set {MEMORY_LIMIT_ENV})",
+            bytes as f64 / 1e9,
+            limit as f64 / 1e9
+        );
+    }
+    Ok(())
+}
+
+/// Bytes free for this user on the file system holding `path` (its folder); `None` where that
+/// cannot be read.
+pub fn free_disk_bytes(path: &Path) -> Option<u64> {
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    let c = std::ffi::CString::new(dir.as_os_str().as_encoded_bytes()).ok()?;
+    let mut st: libc::statvfs = unsafe { std::mem::zeroed() };
+    // SAFETY: `c` is a valid NUL-terminated path and `st` a writable statvfs.
+    if unsafe { libc::statvfs(c.as_ptr(), &mut st) } != 0 {
+        return None;
+    }
+    Some((st.f_bavail as u64).saturating_mul(st.f_frsize as u64))
+}
+
+/// Refuses to write a file of `bytes` to `path` when the disk holding it has less free space,
+/// before anything is written; the message names `what` (the option and its value) and `advice`.
+pub fn check_disk(path: &Path, bytes: u128, what: &str, advice: &str) -> Result<()> {
+    if let Some(free) = free_disk_bytes(path) {
+        if bytes > free as u128 {
+            anyhow::bail!(
+                "{what} would write {:.1} GB to {}, more than the {:.1} GB free there: {advice}",
+                bytes as f64 / 1e9,
+                path.display(),
+                free as f64 / 1e9
+            );
+        }
+    }
+    Ok(())
+}
+
+/// Name of the lock file that [`lock_dir`] keeps in a folder.
+pub const LOCK_FILE: &str = ".bhu.lock";
+
+/// An exclusive hold on a folder for one writing command; released when dropped or when the
+/// process dies (an OS file lock, so a killed writer never leaves the folder locked).
+#[derive(Debug)]
+pub struct DirLock {
+    _file: std::fs::File,
+}
+
+/// Takes `dir/.bhu.lock` (creating `dir`), or refuses when another process holds it, naming that
+/// process's PID and command. The file stays (removing it would let a third writer lock a new
+/// file while the second still holds the old one); it holds the PID and command of the last
+/// holder.
+pub fn lock_dir(dir: &Path, command: &str) -> Result<DirLock> {
+    use std::io::{Read, Seek, Write};
+    ensure_dir(dir)?;
+    let path = dir.join(LOCK_FILE);
+    let mut file = std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .create(true)
+        .truncate(false)
+        .open(&path)
+        .with_context(|| format!("opening the lock file {}", path.display()))?;
+    match file.try_lock() {
+        Ok(()) => {}
+        Err(std::fs::TryLockError::WouldBlock) => {
+            let mut holder = String::new();
+            let _ = file.read_to_string(&mut holder);
+            let holder = holder.trim();
+            anyhow::bail!(
+                "{} is being written by another process ({}): wait for it to finish, or \
+                 choose another folder",
+                dir.display(),
+                if holder.is_empty() { "unknown" } else { holder }
+            );
+        }
+        Err(std::fs::TryLockError::Error(e)) => {
+            return Err(e).with_context(|| format!("locking {}", path.display()));
+        }
+    }
+    let note = format!("PID {}, bhu {command}\n", std::process::id());
+    file.set_len(0)
+        .and_then(|()| file.rewind())
+        .and_then(|()| file.write_all(note.as_bytes()))
+        .with_context(|| format!("writing the lock file {}", path.display()))?;
+    Ok(DirLock { _file: file })
 }
 
 /// A progress bar on stderr (hidden when stderr is not a terminal).

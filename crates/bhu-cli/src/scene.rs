@@ -18,7 +18,9 @@ pub enum SceneCommand {
     /// Generate a synthetic dataset in nuScenes format (Air-Co-Pred layout: UAV_1…UAV_n cameras,
     /// 50 m up by default, a virtual LIDAR_TOP defining the BEV frame, 2 Hz key frames).
     Generate(GenerateCommand),
-    /// Summarise a dataset: scenes, samples, cameras, boxes per class and visibility.
+    /// Summarise a dataset: scenes, samples, cameras, boxes per class and visibility; check every
+    /// file against the dataset's manifest (size and SHA-256), so images that do not belong to
+    /// the tables are an error.
     Info(InfoArgs),
     /// Draw one sample: the UAV images with their boxes and the BEV ground truth (segmentation,
     /// instances, flow) of that sample.
@@ -65,7 +67,8 @@ pub struct GenerateArgs {
     #[arg(long)]
     pub json: bool,
     /// Replace a dataset already in --out (its version folder, samples/, maps/ and splits.json;
-    /// nothing else in the folder is touched).
+    /// nothing else in the folder is touched). A second `generate` into a folder being written is
+    /// refused (lock file `.bhu.lock`).
     #[arg(long)]
     pub force: bool,
 }
@@ -161,6 +164,14 @@ pub fn generate(a: &GenerateArgs) -> Result<bhu_scene::dataset::DatasetStats> {
     generate_with_opt(a, 0.0)
 }
 
+/// Memory the dataset tables hold per sample and view (camera or lidar) until they are written:
+/// the sample_data, ego_pose and a share of the boxes, bytes; an upper estimate.
+const TABLE_BYTES_PER_SAMPLE_VIEW: u128 = 16 * 1024;
+
+/// Memory a rendered view holds per pixel (colour, depth, instance ids, the JPEG), bytes; an
+/// upper estimate.
+const RENDER_BYTES_PER_PIXEL: u128 = 48;
+
 /// Generates a dataset whose last ⌈`opt_fraction`·scenes⌉ scenes form the `opt` split
 /// (`--opt-fraction`, in [0, 1)); returns the dataset summary.
 pub fn generate_with_opt(
@@ -186,6 +197,17 @@ pub fn generate_with_opt(
     if !(a.altitude_m >= 35.0 && a.altitude_m <= 500.0) {
         bail!("--altitude-m must be in [35, 500] metres (above the tallest building, 30 m)");
     }
+    // Tables grow with every sample (written at the end); a sample's views are rendered together.
+    let samples = a.scenes as u128 * a.samples_per_scene as u128;
+    let render = a.uavs as u128 * width as u128 * height as u128 * RENDER_BYTES_PER_PIXEL;
+    crate::output::check_memory(
+        &format!(
+            "--scenes {} × --samples-per-scene {} at --resolution {} with --uavs {}",
+            a.scenes, a.samples_per_scene, a.resolution, a.uavs
+        ),
+        samples * (a.uavs as u128 + 1) * TABLE_BYTES_PER_SAMPLE_VIEW + render,
+        "generate fewer or smaller scenes (datasets can be split over several folders)",
+    )?;
     if !(0.0..1.0).contains(&opt_fraction) {
         bail!("--opt-fraction must be in [0, 1) (got {})", opt_fraction);
     }
@@ -206,6 +228,13 @@ pub fn generate_with_opt(
     config.scene.rig.hfov_deg = a.hfov_deg;
     config.scene.rig.pitch_deg = a.pitch_deg;
     config.scene.rig.altitude_m = a.altitude_m;
+    if !a.force {
+        // Before the lock, so that a refused run leaves nothing in the folder.
+        prepare_output(&a.out, false)?;
+    }
+    // Held to the end: a second writer into this folder is refused instead of mixing its images
+    // with this dataset's tables. The folder is checked again under the lock.
+    let _lock = crate::output::lock_dir(&a.out, "scene generate")?;
     prepare_output(&a.out, a.force)?;
     let total = a.scenes as u64 * a.samples_per_scene as u64;
     let bar = crate::output::progress(total, "samples");
@@ -244,7 +273,10 @@ fn prepare_output(out: &Path, force: bool) -> Result<()> {
     let Ok(entries) = std::fs::read_dir(out) else {
         return Ok(());
     };
-    let entries: Vec<PathBuf> = entries.filter_map(|e| e.ok().map(|e| e.path())).collect();
+    let entries: Vec<PathBuf> = entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| !p.ends_with(crate::output::LOCK_FILE))
+        .collect();
     if entries.is_empty() {
         return Ok(());
     }
@@ -283,8 +315,18 @@ fn open(dir: &Path) -> Result<Dataset> {
 fn info(a: &InfoArgs) -> Result<()> {
     let ds = open(&a.dir)?;
     let s = ds.summary();
+    let bar = crate::output::progress(0, "hashing");
+    let check = ds
+        .verify_files(&|done, total| {
+            bar.set_length(total as u64);
+            bar.set_position(done as u64);
+        })
+        .with_context(|| format!("checking the files of {}", a.dir.display()))?;
+    bar.finish_and_clear();
     if a.json {
-        return crate::output::print_json(&serde_json::to_value(&s)?);
+        let mut v = serde_json::to_value(&s)?;
+        v["files"] = serde_json::to_value(&check)?;
+        return crate::output::print_json(&v);
     }
     println!("dataset   {} ({})", s.root, s.version);
     println!(
@@ -304,6 +346,18 @@ fn info(a: &InfoArgs) -> Result<()> {
         s.samples, s.camera_images, s.sample_data
     );
     println!("cameras   {}", s.cameras.join(", "));
+    if check.manifest {
+        println!(
+            "files     {} match manifest.json ({:.1} MB)",
+            check.files,
+            check.bytes as f64 / 1e6
+        );
+    } else {
+        println!(
+            "files     {} camera images present (no manifest.json: not a bhu dataset, not hashed)",
+            check.files
+        );
+    }
     println!("boxes     {} in {} instances", s.boxes, s.instances);
     for (cat, n) in &s.boxes_per_category {
         println!("  {cat:<22} {n:>8}");

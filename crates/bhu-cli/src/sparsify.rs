@@ -1,6 +1,6 @@
 //! `bhu sparsify`: Top-K sparsification of one image, packet decoding, and the κ sweep.
 
-use crate::output::{ensure_dir, print_json, write_atomic};
+use crate::output::{ensure_dir, print_json, write_all_atomic, write_atomic};
 use crate::plot::{line_panels, LineSeries2, PALETTE};
 use anyhow::{anyhow, bail, Context, Result};
 use bhu_npy::{NpyArray, NpyData};
@@ -69,6 +69,11 @@ pub struct SparsifyArgs {
     /// above a 1920×1080 image, the format's own ceiling is 2^28.
     #[arg(long, default_value_t = bhu_sparse::packet::DEFAULT_MAX_DECODE_PIXELS)]
     max_decode_pixels: u64,
+    /// Largest image (X·Y pixels, after --resize) that --image may give; the default, just above
+    /// 1920×1080, is the largest frame a default receiver accepts; the format's ceiling is 2^28.
+    /// Checked on the file's header before the image is decoded.
+    #[arg(long, default_value_t = bhu_sparse::packet::DEFAULT_MAX_DECODE_PIXELS)]
+    max_image_pixels: u64,
     /// Sweep κ = 0.05…1.0 for every built-in importance map: CSV and PNG of PSNR and packet size.
     #[arg(long)]
     sweep: bool,
@@ -88,7 +93,14 @@ pub fn run(a: &SparsifyArgs) -> Result<()> {
         .image
         .as_ref()
         .ok_or_else(|| anyhow!("--image is required (or --decode PACKET)"))?;
-    let image = load_image(path, a.resize.as_deref())?;
+    if a.max_image_pixels == 0 || a.max_image_pixels > bhu_sparse::packet::MAX_PIXELS {
+        bail!(
+            "--max-image-pixels must be in 1..={}, got {}",
+            bhu_sparse::packet::MAX_PIXELS,
+            a.max_image_pixels
+        );
+    }
+    let image = load_image(path, a.resize.as_deref(), a.max_image_pixels)?;
     let score: ScoreKind = a.score.parse()?;
     let recon = recon_params(a)?;
     if a.sweep {
@@ -98,14 +110,7 @@ pub fn run(a: &SparsifyArgs) -> Result<()> {
         .kappa
         .ok_or_else(|| anyhow!("--kappa is required (a ratio in (0, 1])"))?;
     let importance = importance_map(&a.importance, &image, a.seed)?;
-    let params = SparsifyParams {
-        kappa,
-        score,
-        bits: a.bits,
-        uav_id: a.uav_id,
-        frame_id: a.frame_id,
-    };
-    let tx = transmit(&image, &importance, &params)?;
+    let tx = transmit(&image, &importance, &params_at(a, kappa, score))?;
     let (recon_img, packet) = receive(&tx.packet, &recon)?;
     let (sparse, mask) = received_image(&packet);
     let psnr = recon_img.psnr_db(&image)?;
@@ -124,20 +129,23 @@ pub fn run(a: &SparsifyArgs) -> Result<()> {
         "score": a.score,
         "importance": a.importance,
     });
-    // Everything is computed; now write, each file atomically.
-    ensure_dir(&a.out)?;
+    // Everything is computed; now write the set, all of it or nothing.
     let mask_npy = NpyArray::new(vec![image.height, image.width], NpyData::U8(mask.clone()))?;
-    write_atomic(&a.out.join("mask.npy"), &bhu_npy::to_npy_bytes(&mask_npy))?;
     let mask_img = Image::new(
         1,
         image.height,
         image.width,
         mask.iter().map(|&m| m as f32).collect(),
     )?;
-    write_png(&a.out.join("mask.png"), &mask_img)?;
-    write_png(&a.out.join("sparse.png"), &sparse)?;
-    write_png(&a.out.join("recon.png"), &recon_img)?;
-    write_atomic(&a.out.join("packet.bin"), &tx.packet)?;
+    let files = vec![
+        (a.out.join("mask.npy"), bhu_npy::to_npy_bytes(&mask_npy)),
+        (a.out.join("mask.png"), png_bytes(&mask_img)?),
+        (a.out.join("sparse.png"), png_bytes(&sparse)?),
+        (a.out.join("recon.png"), png_bytes(&recon_img)?),
+        (a.out.join("packet.bin"), tx.packet.clone()),
+    ];
+    ensure_dir(&a.out)?;
+    write_all_atomic(&files)?;
     if a.json {
         print_json(&summary)
     } else {
@@ -154,6 +162,17 @@ pub fn run(a: &SparsifyArgs) -> Result<()> {
             a.out.display()
         );
         Ok(())
+    }
+}
+
+/// The sparsifier's parameters at one κ, the rest from the options.
+fn params_at(a: &SparsifyArgs, kappa: f64, score: ScoreKind) -> SparsifyParams {
+    SparsifyParams {
+        kappa,
+        score,
+        bits: a.bits,
+        uav_id: a.uav_id,
+        frame_id: a.frame_id,
     }
 }
 
@@ -254,16 +273,49 @@ fn parse_size(s: &str) -> Result<(u32, u32)> {
     Ok((w, h))
 }
 
+/// Memory the sparsifier holds per pixel of its image, bytes: the decoded file and its RGB copy,
+/// the f32 planes, the importance map, the selection's sort keys, the reconstruction and its
+/// weights and the written PNG (an upper estimate of what `bhu sparsify --image` allocates).
+const SPARSIFY_BYTES_PER_PIXEL: u128 = 64;
+
 /// Loads a PNG/JPEG as an [`Image`] (grey → 1 channel, otherwise RGB), optionally resized.
-pub fn load_image(path: &Path, resize: Option<&str>) -> Result<Image> {
+/// The file's declared size and the --resize target must each be at most `max_pixels` (X·Y),
+/// and their memory within the limit; both are checked on the header, before decoding.
+pub fn load_image(path: &Path, resize: Option<&str>, max_pixels: u64) -> Result<Image> {
     // The format comes from the file's content (the extension only as a fallback), so a PNG
     // named .jpg or without an extension still reads.
-    let dynimg = image::io::Reader::open(path)
-        .and_then(|r| r.with_guessed_format())
-        .map_err(image::ImageError::IoError)
-        .and_then(|r| r.decode())
+    let open = || {
+        image::io::Reader::open(path)
+            .and_then(|r| r.with_guessed_format())
+            .with_context(|| format!("cannot read image {}", path.display()))
+    };
+    let (w0, h0) = open()?
+        .into_dimensions()
         .with_context(|| format!("cannot read image {}", path.display()))?;
     let size = resize.map(parse_size).transpose()?;
+    for (what, (w, h)) in [("is", (w0, h0))]
+        .into_iter()
+        .chain(size.map(|s| ("is resized to", s)))
+    {
+        let pixels = w as u64 * h as u64;
+        if pixels > max_pixels {
+            bail!(
+                "{} {what} {w}×{h} = {pixels} pixels, above --max-image-pixels {max_pixels} (the \
+                 largest frame a default receiver accepts): --resize it, or raise \
+                 --max-image-pixels",
+                path.display()
+            );
+        }
+    }
+    let largest = (w0 as u128 * h0 as u128).max(size.map_or(0, |(w, h)| w as u128 * h as u128));
+    crate::output::check_memory(
+        &format!("{} ({w0}×{h0})", path.display()),
+        largest * SPARSIFY_BYTES_PER_PIXEL,
+        "--resize it to a smaller size",
+    )?;
+    let dynimg = open()?
+        .decode()
+        .with_context(|| format!("cannot read image {}", path.display()))?;
     let grey = matches!(
         dynimg.color(),
         image::ColorType::L8
@@ -291,6 +343,11 @@ pub fn load_image(path: &Path, resize: Option<&str>) -> Result<Image> {
 
 /// Writes an image as PNG (atomically).
 pub fn write_png(path: &Path, img: &Image) -> Result<()> {
+    write_atomic(path, &png_bytes(img)?)
+}
+
+/// The PNG file of a 1- or 3-channel image.
+pub fn png_bytes(img: &Image) -> Result<Vec<u8>> {
     let raw = img.to_interleaved_u8();
     let color = if img.channels == 1 {
         image::ColorType::L8
@@ -307,7 +364,7 @@ pub fn write_png(path: &Path, img: &Image) -> Result<()> {
         img.height as u32,
         color,
     )?;
-    write_atomic(path, &out)
+    Ok(out)
 }
 
 fn importance_map(name: &str, image: &Image, seed: u64) -> Result<ImportanceMap> {
@@ -352,14 +409,7 @@ fn sweep(a: &SparsifyArgs, image: &Image, score: ScoreKind, recon: &ReconParams)
         let importance = importance_map(name, image, a.seed)?;
         let (mut ps, mut sz) = (Vec::new(), Vec::new());
         for &kappa in &SWEEP_KAPPAS {
-            let params = SparsifyParams {
-                kappa,
-                score,
-                bits: a.bits,
-                uav_id: a.uav_id,
-                frame_id: a.frame_id,
-            };
-            let tx = transmit(image, &importance, &params)?;
+            let tx = transmit(image, &importance, &params_at(a, kappa, score))?;
             let (img, packet) = receive(&tx.packet, recon)?;
             let psnr = img.psnr_db(image)?;
             let d_u = paper_bits(kappa, image.width, image.height, image.channels, a.bits);
@@ -405,9 +455,10 @@ fn sweep(a: &SparsifyArgs, image: &Image, score: ScoreKind, recon: &ReconParams)
         color: PALETTE[5],
     });
     ensure_dir(&a.out)?;
-    write_atomic(&a.out.join("sweep.csv"), csv.as_bytes())?;
-    line_panels(
-        &a.out.join("sweep.png"),
+    // The plot is drawn beside, then written with the CSV as one set (both or neither).
+    let drawn = a.out.join(format!(".sweep.draw{}.png", std::process::id()));
+    let plot = line_panels(
+        &drawn,
         "κ (Top-K ratio)",
         &[
             (
@@ -417,7 +468,13 @@ fn sweep(a: &SparsifyArgs, image: &Image, score: ScoreKind, recon: &ReconParams)
             ),
             ("Packet size".to_string(), "kB".to_string(), size_series),
         ],
-    )?;
+    )
+    .and_then(|()| std::fs::read(&drawn).with_context(|| format!("reading {}", drawn.display())));
+    let _ = std::fs::remove_file(&drawn);
+    write_all_atomic(&[
+        (a.out.join("sweep.csv"), csv.into_bytes()),
+        (a.out.join("sweep.png"), plot?),
+    ])?;
     if a.json {
         print_json(
             &json!({"rows": rows, "csv": a.out.join("sweep.csv"), "plot": a.out.join("sweep.png")}),

@@ -397,6 +397,13 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
         .validate()
         .map_err(|e| anyhow!("--kappa / --score: {e}"))?;
     let uavs = given_uavs.unwrap_or_else(|| cfg.train.uavs.clone());
+    let grid = cfg.grid()?;
+    // A kept prediction: probabilities, predicted and true instances for every output frame.
+    crate::output::check_memory(
+        &format!("--show {}", a.show),
+        a.show as u128 * (bhu_perception::data::OUTPUT_FRAMES * grid.rows * grid.cols * 16) as u128,
+        "show fewer sequences",
+    )?;
     let dataset =
         Dataset::open(&a.data).with_context(|| format!("opening {}", a.data.display()))?;
     let bar = progress(0, "eval");
@@ -421,7 +428,6 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
     let value = serde_json::to_value(&report)?;
     if a.show > 0 {
         ensure_dir(&a.out)?;
-        let grid = cfg.grid()?;
         for p in &report.predictions {
             show_prediction(p, grid.rows, grid.cols, &a.out)?;
         }

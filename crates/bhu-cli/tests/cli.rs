@@ -673,10 +673,11 @@ fn channel_bad_inputs_leave_nothing() {
         p,
         &["--frames"],
     );
+    // Frames are streamed to the file, so the bound is the disk: 10⁸ default frames are 206 TB.
     fails_leaving_nothing(
-        &["link", "channel", "--frames", "100000", "--out", "x.npy"],
+        &["link", "channel", "--frames", "100000000", "--out", "x.npy"],
         p,
-        &["GiB"],
+        &["--frames 100000000", "GB", "free"],
     );
     fails_leaving_nothing(
         &[

@@ -553,6 +553,7 @@ fn generate_json_summary_matches_the_tables() {
 fn generate_writes_the_nuscenes_layout() {
     let r = root();
     let mut expected: Vec<String> = TABLES.iter().map(|t| format!("{t}.json")).collect();
+    expected.push("manifest.json".into());
     expected.sort();
     assert_eq!(listing(&r.join("v1.0-trainval")), expected);
     for t in TABLES {
@@ -1194,15 +1195,16 @@ fn implausible_values_are_named_with_table_token_and_field() {
     // Each case corrupts one field of one record, checks every command refuses the dataset
     // naming the table, the token and the field, then restores the table.
     let case = |name: &str, row: usize, field: &str, value: Value, words: &[&str]| {
-        let original = table(&copy, name);
-        let mut rows = original.clone();
+        let original = std::fs::read(table_path(&copy, name)).unwrap();
+        let mut rows = table(&copy, name);
         rows[row][field] = value;
         let token = str_of(&rows[row], "token").to_string();
         write_table(&copy, name, &rows);
         let mut all = vec![name, token.as_str(), field];
         all.extend_from_slice(words);
         all_commands_fail(&copy, dir.path(), &all);
-        write_table(&copy, name, &original);
+        // Byte for byte, so that the files match the manifest again.
+        std::fs::write(table_path(&copy, name), &original).unwrap();
     };
     let zero_quat = Value::from(vec![0.0, 0.0, 0.0, 0.0]);
     case(
@@ -1423,5 +1425,142 @@ fn camera_arguments_are_checked() {
         ];
         fails(&args, dir.path(), &[flag]);
         assert!(!out.exists());
+    }
+}
+
+// ---------------------------------------------------------------- one writer, checked files
+
+/// `info` hashes every file against the manifest the writer wrote last: an image swapped for
+/// another, or a table from another write, is named.
+#[test]
+fn info_names_a_file_that_does_not_match_the_manifest() {
+    let dir = tmp();
+    let copy = copy_of_dataset(dir.path());
+    let v = ok_json(&["scene", "info", s(&copy), "--json"], dir.path());
+    let images = (SCENES * SAMPLES * CAMERAS.len()) as u64;
+    assert_eq!(v["files"]["manifest"], true, "{v}");
+    // Images, one map and one empty lidar file per sample, 13 tables and splits.json.
+    let expected = images + SCENES as u64 + (SCENES * SAMPLES) as u64 + 13 + 1;
+    assert_eq!(v["files"]["files"].as_u64(), Some(expected), "{v}");
+
+    let cam = copy.join("samples/UAV_2");
+    let names = listing(&cam);
+    let (a, b) = (cam.join(&names[0]), cam.join(&names[1]));
+    let original = std::fs::read(&a).unwrap();
+    std::fs::copy(&b, &a).unwrap();
+    fails(
+        &["scene", "info", s(&copy)],
+        dir.path(),
+        &["manifest.json", &names[0]],
+    );
+    std::fs::write(&a, &original).unwrap();
+    ok(&["scene", "info", s(&copy)], dir.path());
+
+    // A table rewritten after the dataset was (still valid, other bytes).
+    let mut scenes = table(&copy, "scene");
+    scenes[0]["description"] = Value::from("edited by hand");
+    write_table(&copy, "scene", &scenes);
+    fails(
+        &["scene", "info", s(&copy)],
+        dir.path(),
+        &["manifest.json", "scene.json"],
+    );
+}
+
+/// A dataset without a manifest (written by another tool) is read; `info` says its files were
+/// not hashed, and still names a missing image.
+#[test]
+fn info_without_a_manifest_checks_that_the_images_exist() {
+    let dir = tmp();
+    let copy = copy_of_dataset(dir.path());
+    std::fs::remove_file(copy.join("v1.0-trainval/manifest.json")).unwrap();
+    let v = ok_json(&["scene", "info", s(&copy), "--json"], dir.path());
+    assert_eq!(v["files"]["manifest"], false, "{v}");
+    let out = ok(&["scene", "info", s(&copy)], dir.path());
+    assert!(out.contains("no manifest.json"), "{out}");
+    let cam = copy.join("samples/UAV_3");
+    let gone = listing(&cam).remove(0);
+    std::fs::remove_file(cam.join(&gone)).unwrap();
+    fails(&["scene", "info", s(&copy)], dir.path(), &[&gone]);
+}
+
+/// While one process holds the folder, `generate --force` into it is refused, naming the holder;
+/// the lock goes with the holder, so a killed writer never blocks the next run.
+#[test]
+fn generate_refuses_a_folder_another_process_is_writing() {
+    use std::io::Write;
+    let dir = tmp();
+    let out = dir.path().join("ds");
+    std::fs::create_dir_all(&out).unwrap();
+    let mut held = std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .create(true)
+        .truncate(true)
+        .open(out.join(".bhu.lock"))
+        .unwrap();
+    held.try_lock().unwrap();
+    writeln!(held, "PID 4242, bhu scene generate").unwrap();
+    let args = [
+        "scene",
+        "generate",
+        "--scenes",
+        "1",
+        "--samples-per-scene",
+        "2",
+        "--resolution",
+        "32x18",
+        "--force",
+        "--out",
+        s(&out),
+    ];
+    fails(&args, dir.path(), &["another process", "PID 4242"]);
+    assert_eq!(listing(&out), vec![".bhu.lock".to_string()]);
+    drop(held);
+    ok(&args, dir.path());
+    ok(&["scene", "info", s(&out)], dir.path());
+}
+
+/// Two `generate --force` with different seeds started together into one folder: the folder
+/// ends up holding one dataset whose every file matches its tables (before the lock, 6 of 7
+/// trials mixed JPEGs of one seed with the tables of the other).
+#[test]
+fn concurrent_forced_generates_leave_one_consistent_dataset() {
+    let dir = tmp();
+    let out = dir.path().join("ds");
+    let spawn = |seed: u64| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_bhu"))
+            .args([
+                "scene",
+                "generate",
+                "--scenes",
+                "2",
+                "--samples-per-scene",
+                "6",
+                "--resolution",
+                "96x54",
+                "--force",
+                "--seed",
+                &seed.to_string(),
+                "--out",
+                s(&out),
+            ])
+            .current_dir(dir.path())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    for trial in 0..3 {
+        let (a, b) = (spawn(2 * trial), spawn(2 * trial + 1));
+        let (a, b) = (a.wait_with_output().unwrap(), b.wait_with_output().unwrap());
+        for o in [&a, &b] {
+            let stderr = text(&o.stderr);
+            assert!(
+                o.status.success() || stderr.contains("another process"),
+                "trial {trial}: {stderr}"
+            );
+        }
+        assert!(a.status.success() || b.status.success(), "trial {trial}");
+        ok(&["scene", "info", s(&out)], dir.path());
     }
 }

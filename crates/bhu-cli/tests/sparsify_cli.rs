@@ -2057,3 +2057,40 @@ fn help_lists_the_options() {
     }
     fails(&["sparsify", "--kappa", "0.5"], d.path(), &["--out"]);
 }
+
+/// The outputs are one set: when one of them cannot be written (here `sparse.png` is a folder),
+/// none is, and the folder holds only what was there before.
+#[test]
+fn a_failed_output_leaves_none_of_the_set() {
+    let dir = tmp();
+    let w = dir.path();
+    let (img, _) = rgb_image(w);
+    let out = w.join("out");
+    std::fs::create_dir_all(out.join("sparse.png")).unwrap();
+    std::fs::write(out.join("sparse.png").join("keep"), "x").unwrap();
+    let before = listing(&out);
+    fails(
+        &[
+            "sparsify",
+            "--image",
+            s(&img),
+            "--kappa",
+            "0.1",
+            "--out",
+            s(&out),
+        ],
+        w,
+        &["sparse.png", "folder"],
+    );
+    assert_eq!(listing(&out), before);
+    // The sweep's CSV and plot likewise.
+    std::fs::create_dir_all(out.join("sweep.png")).unwrap();
+    std::fs::write(out.join("sweep.png").join("keep"), "x").unwrap();
+    let before = listing(&out);
+    fails(
+        &["sparsify", "--image", s(&img), "--sweep", "--out", s(&out)],
+        w,
+        &["sweep.png", "folder"],
+    );
+    assert_eq!(listing(&out), before);
+}

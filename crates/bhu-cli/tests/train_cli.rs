@@ -351,3 +351,86 @@ fn eval_names_a_missing_checkpoint() {
         &["--checkpoint", "empty-run", "config.toml"],
     );
 }
+
+/// TINY with a learning rate and a checkpoint after every step.
+fn tiny_with_learning_rate(learning_rate: &str) -> String {
+    format!(
+        "{}[train]\nepochs = 1\nlearning_rate = {learning_rate}\ncheckpoint_every_steps = 1\n\
+         [train.uplink]\nkappa = 0.25\n",
+        include_str!("../../bhu-perception/tests/data/tiny_model.toml")
+    )
+}
+
+/// A learning rate that blows the weights up stops at the step that did it, names the step and
+/// the learning rate, and never replaces the last good checkpoint with the broken weights.
+#[test]
+fn divergence_stops_at_its_step_and_keeps_the_last_good_checkpoint() {
+    let dir = tmp();
+    let data = dir.path().join("data");
+    bhu_scene::nuscenes::fixture::write_tiny_dataset(&data).unwrap();
+    let good = dir.path().join("good.toml");
+    let wild = dir.path().join("wild.toml");
+    std::fs::write(&good, tiny_with_learning_rate("1e-3")).unwrap();
+    std::fs::write(&wild, tiny_with_learning_rate("1e9")).unwrap();
+    let d = data.to_str().unwrap();
+
+    // From the first step: nothing is saved, and the folder can be reused.
+    let run = dir.path().join("wild-run");
+    let r = run.to_str().unwrap();
+    let w = wild.to_str().unwrap();
+    fails(
+        &["train", "--config", w, "--data", d, "--out", r],
+        dir.path(),
+        &[
+            "training diverged at step 1",
+            "learning_rate (now 1e9; try 1e8)",
+            "no checkpoint was written",
+        ],
+    );
+    assert!(!run.join("model.safetensors").exists());
+    assert!(!run.join("state.json").exists());
+
+    // After a good step: the diverged step 2 leaves the step-1 checkpoint as it was.
+    let run = dir.path().join("run");
+    let r = run.to_str().unwrap();
+    let g = good.to_str().unwrap();
+    ok(
+        &[
+            "train",
+            "--config",
+            g,
+            "--data",
+            d,
+            "--out",
+            r,
+            "--max-steps",
+            "1",
+        ],
+        dir.path(),
+    );
+    let weights = std::fs::read(run.join("model.safetensors")).unwrap();
+    let state = std::fs::read_to_string(run.join("state.json")).unwrap();
+    std::fs::copy(&wild, run.join("config.toml")).unwrap();
+    fails(
+        &["train", "--config", w, "--data", d, "--out", r, "--resume"],
+        dir.path(),
+        &[
+            "training diverged at step 2",
+            "the last good checkpoint (step 1)",
+        ],
+    );
+    assert_eq!(
+        std::fs::read(run.join("model.safetensors")).unwrap(),
+        weights
+    );
+    assert_eq!(
+        std::fs::read_to_string(run.join("state.json")).unwrap(),
+        state
+    );
+    // The run goes on from it with the learning rate it started with.
+    std::fs::copy(&good, run.join("config.toml")).unwrap();
+    ok(
+        &["train", "--config", g, "--data", d, "--out", r, "--resume"],
+        dir.path(),
+    );
+}

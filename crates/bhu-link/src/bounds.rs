@@ -36,12 +36,7 @@ pub fn sic_mean(
     powers: &[f64],
     noise_var: f64,
 ) -> Result<f64, LinkError> {
-    let users: Vec<(usize, &[C64], f64)> = uavs
-        .iter()
-        .zip(precoders)
-        .zip(powers)
-        .map(|((&u, &w), &p)| (u, w, p))
-        .collect();
+    let users = crate::mimo::checked_users(channel, uavs, precoders, powers)?;
     let mut sum = 0.0;
     for re in 0..channel.resource_elements() {
         sum += sic_sum_rate(&channel.effective(re, &users), noise_var)?;

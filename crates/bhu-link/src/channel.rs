@@ -185,7 +185,24 @@ impl Default for LinkConfig {
     }
 }
 
+/// Largest channel one frame may hold, bytes (1 GiB): 520 times the default frame (4 UAVs × 72
+/// subcarriers × 14 symbols × 8 × 4 ports, 2.1 MB), well inside a laptop's memory.
+pub const MAX_FRAME_CHANNEL_BYTES: u64 = 1 << 30;
+
 impl LinkConfig {
+    /// Bytes of one frame's channel: U·K·S·N_BS·N_UAV complex values of 16 bytes.
+    pub fn frame_channel_bytes(&self) -> u64 {
+        [
+            self.uav_positions_m.len(),
+            self.subcarriers,
+            self.symbols,
+            self.bs_array.ports(),
+            self.uav_array.ports(),
+        ]
+        .iter()
+        .fold(16u64, |acc, &n| acc.saturating_mul(n as u64))
+    }
+
     /// Checks every field; the message names the field and the valid range.
     pub fn validate(&self) -> Result<(), LinkError> {
         let bad = |m: String| Err(LinkError::InvalidParameter(m));
@@ -245,6 +262,21 @@ impl LinkConfig {
         }
         self.bs_array.validate()?;
         self.uav_array.validate()?;
+        let frame_bytes = self.frame_channel_bytes();
+        if frame_bytes > MAX_FRAME_CHANNEL_BYTES {
+            return bad(format!(
+                "one frame's channel (UAVs {} × subcarriers {} × symbols {} × BS ports {} × UAV \
+                 ports {} complex values) would take {:.1} GB, above the {:.1} GB a frame may \
+                 hold: use fewer subcarriers, symbols, ports or UAVs",
+                self.uav_positions_m.len(),
+                self.subcarriers,
+                self.symbols,
+                self.bs_array.ports(),
+                self.uav_array.ports(),
+                frame_bytes as f64 / 1e9,
+                MAX_FRAME_CHANNEL_BYTES as f64 / 1e9
+            ));
+        }
         for (u, p) in self.uav_positions_m.iter().enumerate() {
             if p.iter().any(|v| !v.is_finite()) {
                 return bad(format!("UAV {u} position must be finite, got {p:?}"));

@@ -215,16 +215,29 @@ pub fn per_re_sinr(
     powers: &[f64],
     noise_var: f64,
 ) -> Result<Vec<Vec<f64>>, LinkError> {
+    let users = checked_users(channel, uavs, precoders, powers)?;
+    (0..channel.resource_elements())
+        .map(|re| mmse_sinr(&channel.effective(re, &users), noise_var))
+        .collect()
+}
+
+/// One selected UAV for [`UplinkChannel::effective`]: its index, precoder and power.
+pub(crate) type User<'a> = (usize, &'a [C64], f64);
+
+/// The users of [`UplinkChannel::effective`], after [`check_users`].
+pub(crate) fn checked_users<'a>(
+    channel: &UplinkChannel,
+    uavs: &[usize],
+    precoders: &[&'a [C64]],
+    powers: &[f64],
+) -> Result<Vec<User<'a>>, LinkError> {
     check_users(channel, uavs, precoders, powers)?;
-    let users: Vec<(usize, &[C64], f64)> = uavs
+    Ok(uavs
         .iter()
         .zip(precoders)
         .zip(powers)
         .map(|((&u, &w), &p)| (u, w, p))
-        .collect();
-    (0..channel.resource_elements())
-        .map(|re| mmse_sinr(&channel.effective(re, &users), noise_var))
-        .collect()
+        .collect())
 }
 
 fn check_users(

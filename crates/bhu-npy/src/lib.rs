@@ -290,31 +290,27 @@ fn parse_shape(s: &str) -> Result<Vec<usize>, NpyError> {
         .collect()
 }
 
-/// Serialises an array as `.npy` (version 1.0, or 2.0 when the header needs it).
-pub fn to_npy_bytes(array: &NpyArray) -> Vec<u8> {
-    let shape = match array.shape.len() {
-        1 => format!("({},)", array.shape[0]),
+/// The magic, version, length and padded header of a C-order `.npy` file of `descr` and `shape`
+/// (version 1.0, or 2.0 when the header needs it); the data follows it.
+pub fn npy_header(descr: &str, shape: &[usize]) -> Vec<u8> {
+    let shape = match shape.len() {
+        1 => format!("({},)", shape[0]),
         _ => format!(
             "({})",
-            array
-                .shape
+            shape
                 .iter()
                 .map(|d| d.to_string())
                 .collect::<Vec<_>>()
                 .join(", ")
         ),
     };
-    let mut header = format!(
-        "{{'descr': '{}', 'fortran_order': False, 'shape': {}, }}",
-        array.data.descr(),
-        shape
-    );
+    let mut header = format!("{{'descr': '{descr}', 'fortran_order': False, 'shape': {shape}, }}");
     let v1 = header.len() + 11 < 65536;
     let prefix = if v1 { 10 } else { 12 };
     let total = (prefix + header.len() + 1).div_ceil(64) * 64;
     header.push_str(&" ".repeat(total - prefix - header.len() - 1));
     header.push('\n');
-    let mut out = Vec::with_capacity(total + array.data.len() * 16);
+    let mut out = Vec::with_capacity(total);
     out.extend_from_slice(MAGIC);
     if v1 {
         out.extend_from_slice(&[1, 0]);
@@ -324,6 +320,13 @@ pub fn to_npy_bytes(array: &NpyArray) -> Vec<u8> {
         out.extend_from_slice(&(header.len() as u32).to_le_bytes());
     }
     out.extend_from_slice(header.as_bytes());
+    out
+}
+
+/// Serialises an array as `.npy` (version 1.0, or 2.0 when the header needs it).
+pub fn to_npy_bytes(array: &NpyArray) -> Vec<u8> {
+    let mut out = npy_header(array.data.descr(), &array.shape);
+    out.reserve(array.data.len() * 16);
     match &array.data {
         NpyData::Bool(v) => out.extend(v.iter().map(|&b| b as u8)),
         NpyData::U8(v) => out.extend_from_slice(v),
@@ -363,23 +366,129 @@ pub fn read_file(path: impl AsRef<Path>) -> Result<NpyArray, NpyError> {
 
 /// Writes bytes to `path` atomically: a temporary file beside it, then a rename.
 pub fn write_atomic(path: impl AsRef<Path>, bytes: &[u8]) -> Result<(), NpyError> {
-    let path = path.as_ref();
-    let io = |source| NpyError::Io {
-        path: path.display().to_string(),
-        source,
-    };
-    let file_name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "out".into());
-    let tmp = path.with_file_name(format!(".{file_name}.tmp{}", std::process::id()));
-    let result = std::fs::File::create(&tmp)
-        .and_then(|mut f| f.write_all(bytes).and_then(|_| f.sync_all()))
-        .and_then(|_| std::fs::rename(&tmp, path));
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
+    let mut file = AtomicFile::create(path)?;
+    file.write_all(bytes)?;
+    file.commit()
+}
+
+/// A file written through a temporary sibling and renamed into place by
+/// [`commit`](Self::commit); dropped uncommitted (an error on the way), it removes the temporary
+/// file, so a failed write leaves nothing and never a half-written file under the final name.
+pub struct AtomicFile {
+    path: std::path::PathBuf,
+    tmp: std::path::PathBuf,
+    file: Option<std::io::BufWriter<std::fs::File>>,
+}
+
+impl AtomicFile {
+    /// Starts `path` (the temporary file is `.<name>.tmp<pid>` beside it).
+    pub fn create(path: impl AsRef<Path>) -> Result<AtomicFile, NpyError> {
+        let path = path.as_ref().to_path_buf();
+        let file_name = path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "out".into());
+        let tmp = path.with_file_name(format!(".{file_name}.tmp{}", std::process::id()));
+        let file = std::fs::File::create(&tmp).map_err(|source| NpyError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Ok(AtomicFile {
+            path,
+            tmp,
+            file: Some(std::io::BufWriter::new(file)),
+        })
     }
-    result.map_err(io)
+
+    /// Appends bytes.
+    pub fn write_all(&mut self, bytes: &[u8]) -> Result<(), NpyError> {
+        let result = match self.file.as_mut() {
+            Some(f) => f.write_all(bytes),
+            None => Ok(()),
+        };
+        result.map_err(|source| NpyError::Io {
+            path: self.path.display().to_string(),
+            source,
+        })
+    }
+
+    /// Flushes, syncs and renames the file into place.
+    pub fn commit(mut self) -> Result<(), NpyError> {
+        let Some(file) = self.file.take() else {
+            return Ok(());
+        };
+        let result = file
+            .into_inner()
+            .map_err(|e| e.into_error())
+            .and_then(|f| f.sync_all())
+            .and_then(|_| std::fs::rename(&self.tmp, &self.path));
+        result.map_err(|source| {
+            let _ = std::fs::remove_file(&self.tmp);
+            NpyError::Io {
+                path: self.path.display().to_string(),
+                source,
+            }
+        })
+    }
+}
+
+impl Drop for AtomicFile {
+    fn drop(&mut self) {
+        if self.file.take().is_some() {
+            let _ = std::fs::remove_file(&self.tmp);
+        }
+    }
+}
+
+/// Writes a complex128 (`<c16`) `.npy` file of a known shape piece by piece, so that memory stays
+/// flat in the file's size: the header first, then [`push_c128`](Self::push_c128) in C order,
+/// then [`finish`](Self::finish), which checks the element count and renames the file into
+/// place ([`AtomicFile`]: a failed or abandoned write leaves nothing).
+pub struct NpyC128Writer {
+    file: AtomicFile,
+    expected: u128,
+    written: u128,
+}
+
+impl NpyC128Writer {
+    /// Starts `path` for an array of `shape`.
+    pub fn create(path: impl AsRef<Path>, shape: &[usize]) -> Result<NpyC128Writer, NpyError> {
+        let mut file = AtomicFile::create(path)?;
+        file.write_all(&npy_header("<c16", shape))?;
+        Ok(NpyC128Writer {
+            file,
+            expected: shape.iter().map(|&d| d as u128).product(),
+            written: 0,
+        })
+    }
+
+    /// Appends elements in C order.
+    pub fn push_c128(&mut self, values: &[Complex<f64>]) -> Result<(), NpyError> {
+        self.written += values.len() as u128;
+        if self.written > self.expected {
+            return Err(NpyError::Format(format!(
+                "{} elements pushed into an array of {}",
+                self.written, self.expected
+            )));
+        }
+        let mut bytes = Vec::with_capacity(values.len() * 16);
+        for c in values {
+            bytes.extend_from_slice(&c.re.to_le_bytes());
+            bytes.extend_from_slice(&c.im.to_le_bytes());
+        }
+        self.file.write_all(&bytes)
+    }
+
+    /// Checks that every element was written and renames the file into place.
+    pub fn finish(self) -> Result<(), NpyError> {
+        if self.written != self.expected {
+            return Err(NpyError::Format(format!(
+                "{} of {} elements written",
+                self.written, self.expected
+            )));
+        }
+        self.file.commit()
+    }
 }
 
 /// Writes an array to a `.npy` file atomically.
@@ -449,6 +558,37 @@ mod tests {
                 NpyData::C128(v.into_iter().map(|(a, b)| Complex::new(a, b)).collect())
             }),
         ]
+    }
+
+    #[test]
+    fn streamed_file_equals_the_in_memory_bytes_and_a_short_one_leaves_nothing() {
+        let dir = std::env::temp_dir().join(format!("bhu-npy-stream-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let values: Vec<Complex<f64>> = (0..24)
+            .map(|i| Complex::new(i as f64, -0.5 * i as f64))
+            .collect();
+        let path = dir.join("h.npy");
+        let mut w = NpyC128Writer::create(&path, &[2, 3, 4]).unwrap();
+        for chunk in values.chunks(12) {
+            w.push_c128(chunk).unwrap();
+        }
+        w.finish().unwrap();
+        let a = NpyArray::new(vec![2, 3, 4], NpyData::C128(values.clone())).unwrap();
+        assert_eq!(std::fs::read(&path).unwrap(), to_npy_bytes(&a));
+
+        let short = dir.join("short.npy");
+        let mut w = NpyC128Writer::create(&short, &[2, 3, 4]).unwrap();
+        w.push_c128(&values[..12]).unwrap();
+        assert!(w.finish().is_err());
+        let mut w = NpyC128Writer::create(&short, &[2]).unwrap();
+        assert!(w.push_c128(&values[..3]).is_err());
+        drop(w);
+        let left: Vec<_> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        assert_eq!(left, vec![std::ffi::OsString::from("h.npy")]);
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     proptest! {

@@ -170,6 +170,27 @@ impl GaussianInterp {
         self.radius.unwrap_or_else(|| (3.0 * sigma).ceil() as usize)
     }
 
+    /// The window radius of every UAV, after checking that each σ_u is finite and positive and
+    /// its radius at most [`MAX_RADIUS`] (a diverged training run breaks these first).
+    pub fn radii(&self) -> Result<Vec<usize>, InterpError> {
+        self.sigmas()
+            .into_iter()
+            .enumerate()
+            .map(|(uav, s)| {
+                if !(s.is_finite() && s > 0.0) {
+                    return Err(InterpError::Invalid(format!("σ of UAV {uav} is {s}")));
+                }
+                let rad = self.radius_for(s);
+                if rad > MAX_RADIUS {
+                    return Err(InterpError::Invalid(format!(
+                        "window radius {rad} of UAV {uav} is above {MAX_RADIUS}"
+                    )));
+                }
+                Ok(rad)
+            })
+            .collect()
+    }
+
     /// Reconstructs a batch of received images (all of one size).
     ///
     /// # Shapes
@@ -196,22 +217,8 @@ impl GaussianInterp {
                 return bad(format!("image {i}: UAV {} of {uavs}", r.uav));
             }
         }
-        let sigmas = self.sigmas();
-        let mut radii = Vec::with_capacity(inputs.len());
-        for r in inputs {
-            let s = sigmas[r.uav];
-            if !(s.is_finite() && s > 0.0) {
-                return Err(InterpError::Invalid(format!("σ of UAV {} is {s}", r.uav)));
-            }
-            let rad = self.radius_for(s);
-            if rad > MAX_RADIUS {
-                return Err(InterpError::Invalid(format!(
-                    "window radius {rad} of UAV {} is above {MAX_RADIUS}",
-                    r.uav
-                )));
-            }
-            radii.push(rad);
-        }
+        let radius_of_uav = self.radii()?;
+        let radii: Vec<usize> = inputs.iter().map(|r| radius_of_uav[r.uav]).collect();
         let n = inputs.len();
         let device = self.log_sigma.device();
         let big_r = radii.iter().copied().max().unwrap_or(0);

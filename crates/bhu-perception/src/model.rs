@@ -326,6 +326,19 @@ impl BhuModel {
         )
     }
 
+    /// Checks that the weights can still run: every value finite and every σ_u of the
+    /// interpolation finite, positive and within its window limit. Training calls it after every
+    /// optimiser step, so a diverged model is caught at the step that broke it.
+    pub fn check_parameters(&self) -> Result<(), ModelError> {
+        if let Some(path) = crate::params::first_non_finite(self) {
+            return Err(ModelError(format!("{path} holds a NaN or an infinity")));
+        }
+        self.interp
+            .radii()
+            .map(|_| ())
+            .map_err(|e| ModelError(e.to_string()))
+    }
+
     /// Parameters per part (materialised, without BatchNorm running statistics): `interp`,
     /// `backbone`, `pixel_decoder`, `lift`, `temporal`, `loss`.
     pub fn param_breakdown(&self) -> Vec<(&'static str, usize)> {

@@ -48,3 +48,31 @@ pub fn parameter_count<M: Module>(module: &M, how: Count) -> usize {
     module.visit(&mut v);
     v.n
 }
+
+/// The path (`backbone.layers.0.…`) of the first float tensor of `module` holding a NaN or an
+/// infinity, BatchNorm running statistics included; `None` when every value is finite.
+pub fn first_non_finite<M: Module>(module: &M) -> Option<String> {
+    struct Visitor {
+        path: Vec<String>,
+        found: Option<String>,
+    }
+    impl ModuleVisitor for Visitor {
+        fn enter_module(&mut self, name: &str, _container: &str) {
+            self.path.push(name.to_string());
+        }
+        fn exit_module(&mut self, _name: &str, _container: &str) {
+            self.path.pop();
+        }
+        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+            if self.found.is_none() && !param.val().is_finite().all().into_scalar::<bool>() {
+                self.found = Some(self.path.join("."));
+            }
+        }
+    }
+    let mut v = Visitor {
+        path: Vec::new(),
+        found: None,
+    };
+    module.visit(&mut v);
+    v.found
+}

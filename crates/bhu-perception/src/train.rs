@@ -341,6 +341,13 @@ pub fn train(
         }
         load_safetensors(&mut model, &paths.model())
             .map_err(|e| TrainError::Invalid(e.to_string()))?;
+        model.check_parameters().map_err(|e| {
+            TrainError::Invalid(format!(
+                "{}: the checkpoint cannot be resumed, {e} (it diverged before it was saved): \
+                 start a new --out with a lower train.learning_rate",
+                paths.model().display()
+            ))
+        })?;
         let record = OptimizerRecord::load(paths.optimizer())
             .map_err(|e| io_err(&paths.optimizer(), format!("{e:?}")))?;
         optim = optim.load_record(record);
@@ -382,6 +389,8 @@ pub fn train(
         )?;
     }
 
+    // The step of the checkpoint on disk, named when training diverges.
+    let mut last_checkpoint = opts.resume.then_some(state.global_step);
     let bs = cfg.train.batch_size;
     let steps_per_epoch = train_seqs.len().div_ceil(bs);
     let mut steps_this_process = 0usize;
@@ -407,18 +416,31 @@ pub fn train(
                 .map_err(|e| TrainError::Invalid(e.to_string()))?;
             let terms = model.loss(&out, &batch);
             let loss_value = terms.total.clone().into_scalar::<f32>() as f64;
-            if !loss_value.is_finite() {
-                return Err(TrainError::Invalid(format!(
-                    "the loss became {loss_value} at step {} (epoch {}): lower train.learning_rate",
+            let diverged = |why: String| {
+                TrainError::Invalid(diverged_message(
+                    &why,
                     state.global_step + 1,
-                    state.epoch + 1
-                )));
+                    state.epoch + 1,
+                    last_checkpoint,
+                    &paths.dir,
+                    cfg.train.learning_rate,
+                ))
+            };
+            if !loss_value.is_finite() {
+                return Err(diverged(format!("the loss became {loss_value}")));
             }
             let seg = terms.segmentation.clone().into_scalar::<f32>() as f64;
             let flow = terms.flow.clone().into_scalar::<f32>() as f64;
             let mut grads = GradientsParams::from_grads(terms.total.backward(), &model);
             let grad_norm = clip_global_norm(&model, &mut grads, cfg.train.grad_clip_norm);
+            if !grad_norm.is_finite() {
+                return Err(diverged(format!("the gradient norm became {grad_norm}")));
+            }
             model = optim.step(cfg.train.learning_rate, model, grads);
+            // Checked before anything is saved, so no checkpoint ever holds these weights.
+            model
+                .check_parameters()
+                .map_err(|e| diverged(format!("after the update, {e}")))?;
             state.step_in_epoch = step + 1;
             state.global_step += 1;
             steps_this_process += 1;
@@ -443,6 +465,7 @@ pub fn train(
             let every = cfg.train.checkpoint_every_steps;
             if every > 0 && state.global_step.is_multiple_of(every) {
                 save_checkpoint(&paths, &model, &optim, &state)?;
+                last_checkpoint = Some(state.global_step);
             }
         }
         let report = evaluate(
@@ -490,9 +513,33 @@ pub fn train(
         state.epoch += 1;
         state.step_in_epoch = 0;
         save_checkpoint(&paths, &model, &optim, &state)?;
+        last_checkpoint = Some(state.global_step);
         last_report = Some(report);
     }
     Ok(last_report)
+}
+
+/// The error of a step that diverged: what broke, where, what is kept and what to change.
+fn diverged_message(
+    why: &str,
+    step: usize,
+    epoch: usize,
+    last_checkpoint: Option<usize>,
+    dir: &Path,
+    learning_rate: f64,
+) -> String {
+    let kept = match last_checkpoint {
+        Some(s) => format!(
+            "the last good checkpoint (step {s}) in {} is kept",
+            dir.display()
+        ),
+        None => "no checkpoint was written, so the folder may be reused".to_string(),
+    };
+    format!(
+        "training diverged at step {step} (epoch {epoch}): {why}; {kept}. Lower \
+         train.learning_rate (now {learning_rate:e}; try {:e})",
+        learning_rate / 10.0
+    )
 }
 
 /// Keeps `max` items spread evenly over the list (so a cap covers every scene).

@@ -3,6 +3,7 @@
 
 use crate::generate::{SceneConfig, SceneGenerator};
 use crate::model::SceneRecord;
+use crate::nuscenes::manifest::FileEntry;
 use crate::nuscenes::{DatasetError, NuScenesWriter, Splits};
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
@@ -154,7 +155,7 @@ pub fn generate_dataset(
                 .iter()
                 .map(|r| writer.image_filename(&name, &r.channel, sample.record.timestamp_us))
                 .collect();
-            sample
+            let written: Vec<FileEntry> = sample
                 .views
                 .par_iter()
                 .zip(&files)
@@ -172,12 +173,16 @@ pub fn generate_dataset(
                             path.display()
                         ))
                     })?;
-                    std::fs::write(&path, jpeg).map_err(|source| DatasetError::Io {
+                    std::fs::write(&path, &jpeg).map_err(|source| DatasetError::Io {
                         path: path.display().to_string(),
                         source,
-                    })
+                    })?;
+                    Ok(FileEntry::of(&jpeg))
                 })
-                .collect::<Result<Vec<()>, DatasetError>>()?;
+                .collect::<Result<_, DatasetError>>()?;
+            for (file, entry) in files.iter().zip(written) {
+                writer.record_file(file, entry);
+            }
             for (cam, file) in sample.record.cameras.iter_mut().zip(files) {
                 cam.filename = file;
             }

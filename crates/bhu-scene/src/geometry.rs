@@ -342,9 +342,62 @@ pub fn convex_hull(mut pts: Vec<(f64, f64)>) -> Vec<(f64, f64)> {
     hull
 }
 
+/// The chord of a convex polygon on the line `second = at`: the interval of the first coordinate
+/// where the line meets the polygon, or `None` when it misses it. For every edge (a, b) whose
+/// second coordinates span `at` within `edge_eps`, the crossing is
+/// a.0 + t·(b.0 − a.0) with t = (at − a.1)/(b.1 − a.1) clamped to [0, 1]; an edge flatter than
+/// `flat_eps` (|b.1 − a.1| < `flat_eps`) contributes both ends. One implementation for the
+/// world's shadow and lot fills (`edge_eps` 0), the BEV box raster and the importance network's
+/// box masks (a small `edge_eps`, so a pixel centre on an edge is inside).
+pub fn convex_chord(
+    poly: &[(f64, f64)],
+    at: f64,
+    edge_eps: f64,
+    flat_eps: f64,
+) -> Option<(f64, f64)> {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    let n = poly.len();
+    for i in 0..n {
+        let (a, b) = (poly[i], poly[(i + 1) % n]);
+        // Written so that a NaN `at` meets no edge.
+        if !(at >= a.1.min(b.1) - edge_eps && at <= a.1.max(b.1) + edge_eps) {
+            continue;
+        }
+        if (b.1 - a.1).abs() < flat_eps {
+            lo = lo.min(a.0.min(b.0));
+            hi = hi.max(a.0.max(b.0));
+        } else {
+            let t = ((at - a.1) / (b.1 - a.1)).clamp(0.0, 1.0);
+            let x = a.0 + t * (b.0 - a.0);
+            lo = lo.min(x);
+            hi = hi.max(x);
+        }
+    }
+    (lo <= hi).then_some((lo, hi))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn chord_of_a_triangle_and_its_edges() {
+        // Triangle (0,0) (4,0) (0,4): on the line y = 1 the chord is x ∈ [0, 3].
+        let tri = [(0.0, 0.0), (4.0, 0.0), (0.0, 4.0)];
+        assert_eq!(convex_chord(&tri, 1.0, 0.0, 1e-12), Some((0.0, 3.0)));
+        // The flat bottom edge gives both its ends; the apex a single point.
+        assert_eq!(convex_chord(&tri, 0.0, 0.0, 1e-12), Some((0.0, 4.0)));
+        assert_eq!(convex_chord(&tri, 4.0, 0.0, 1e-12), Some((0.0, 0.0)));
+        // Just outside: missed exactly, met within the edge tolerance (at the clamped apex).
+        assert_eq!(convex_chord(&tri, 4.0 + 1e-10, 0.0, 1e-12), None);
+        assert_eq!(
+            convex_chord(&tri, 4.0 + 1e-10, 1e-9, 1e-12),
+            Some((0.0, 0.0))
+        );
+        assert_eq!(convex_chord(&tri, -1.0, 1e-9, 1e-12), None);
+        assert_eq!(convex_chord(&[], 0.0, 0.0, 1e-12), None);
+        assert_eq!(convex_chord(&tri, f64::NAN, 1e-9, 1e-12), None);
+    }
 
     #[test]
     fn quaternion_round_trip_and_yaw() {

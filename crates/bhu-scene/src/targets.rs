@@ -188,30 +188,13 @@ fn rasterize(poly: &[(f64, f64); 4], grid: &BevGrid, mut visit: impl FnMut(usize
         return;
     }
     let r1 = (r1 as usize).min(grid.rows - 1);
+    let swapped = poly.map(|(x, y)| (y, x));
     for r in r0..=r1 {
         let x = grid.x_min + (r as f64 + 0.5) * res;
         // y-interval of the polygon on the line at x.
-        let mut ylo = f64::INFINITY;
-        let mut yhi = f64::NEG_INFINITY;
-        for i in 0..4 {
-            let (a, b) = (poly[i], poly[(i + 1) % 4]);
-            let (xa, xb) = (a.0.min(b.0), a.0.max(b.0));
-            if x < xa - eps || x > xb + eps {
-                continue;
-            }
-            if (b.0 - a.0).abs() < 1e-12 {
-                ylo = ylo.min(a.1.min(b.1));
-                yhi = yhi.max(a.1.max(b.1));
-            } else {
-                let t = ((x - a.0) / (b.0 - a.0)).clamp(0.0, 1.0);
-                let y = a.1 + t * (b.1 - a.1);
-                ylo = ylo.min(y);
-                yhi = yhi.max(y);
-            }
-        }
-        if ylo > yhi {
+        let Some((ylo, yhi)) = crate::geometry::convex_chord(&swapped, x, eps, 1e-12) else {
             continue;
-        }
+        };
         let c0 = ((ylo - grid.y_min) / res - 0.5 - eps).ceil().max(0.0) as usize;
         let c1 = ((yhi - grid.y_min) / res - 0.5 + eps).floor();
         if c1 < 0.0 {

@@ -12,7 +12,6 @@ use std::path::Path;
 
 use burn::tensor::activation::softmax;
 use burn::tensor::{Device, Tensor};
-use sha2::{Digest, Sha256};
 
 use bhu_eval::iou::IouAccumulator;
 use bhu_eval::panoptic::PanopticAccumulator;
@@ -41,8 +40,7 @@ fn inv(e: impl std::fmt::Display) -> OptError {
 /// SHA-256 of a file, hex.
 pub fn sha256_file(path: &Path) -> Result<String, OptError> {
     let bytes = std::fs::read(path).map_err(|e| io_err(path, e))?;
-    let digest = Sha256::digest(&bytes);
-    Ok(digest.iter().map(|b| format!("{b:02x}")).collect())
+    Ok(bhu_scene::nuscenes::manifest::sha256_hex(&bytes))
 }
 
 /// What [`compute`] needs.

@@ -99,6 +99,31 @@ impl ImportanceNetConfig {
         n + cin + 1
     }
 
+    /// Estimated memory of one training step at `batch` images of `height × width`, bytes (u128,
+    /// so absurd configurations do not overflow): the weights with their gradients and AdamW's
+    /// two moments (4 × 4 bytes per parameter), and per 3×3 block the f32 activations kept for
+    /// the backward pass (convolution, BatchNorm and ReLU outputs) and their gradients.
+    pub fn training_memory_bytes(&self, batch: usize, height: usize, width: usize) -> u128 {
+        let mut cin = 3u128;
+        let mut params = 0u128;
+        let mut activations = 3 * (batch * height * width) as u128;
+        let (mut h, mut w) = (height as u128, width as u128);
+        for &c in &self.channels {
+            let c = c as u128;
+            (h, w) = (h.div_ceil(2), w.div_ceil(2));
+            for b in 0..self.blocks_per_stage {
+                let i = if b == 0 { cin } else { c };
+                params = params.saturating_add(9 * i * c + 2 * c);
+                activations = activations.saturating_add(6 * batch as u128 * c * h * w);
+            }
+            cin = c;
+        }
+        params
+            .saturating_add(cin + 1)
+            .saturating_mul(16)
+            .saturating_add(activations.saturating_mul(4))
+    }
+
     /// Builds the network (seed the device first for a reproducible init).
     pub fn init(&self, device: &Device) -> Result<ImportanceNet, ImportanceConfigError> {
         self.validate()?;

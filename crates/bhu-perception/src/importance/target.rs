@@ -10,7 +10,9 @@
 //! is ignored: a hidden vehicle is still marked). A pixel (row r, column c) is inside when its
 //! centre (u = c, v = r, OpenCV convention) lies in the closed hull.
 
-use bhu_scene::geometry::{add, convex_hull, mat_vec, quat_to_mat, Intrinsics, Pose, Vec3};
+use bhu_scene::geometry::{
+    add, convex_chord, convex_hull, mat_vec, quat_to_mat, Intrinsics, Pose, Vec3,
+};
 use bhu_scene::nuscenes::{AnnotationView, CameraView, Preprocess, SampleView};
 
 /// Category prefix of the boxes that make the mask.
@@ -123,23 +125,9 @@ pub fn fill_convex(hull: &[(f64, f64)], width: usize, height: usize, mask: &mut 
     for r in r0 as usize..=r1 as usize {
         let v = r as f64;
         // The row's chord: the u range where the line v = r meets the polygon.
-        let (mut u_lo, mut u_hi) = (f64::INFINITY, f64::NEG_INFINITY);
-        for i in 0..hull.len() {
-            let (a, b) = (hull[i], hull[(i + 1) % hull.len()]);
-            let (lo, hi) = (a.1.min(b.1), a.1.max(b.1));
-            if v < lo - EDGE_EPS || v > hi + EDGE_EPS {
-                continue;
-            }
-            if (b.1 - a.1).abs() <= EDGE_EPS {
-                u_lo = u_lo.min(a.0.min(b.0));
-                u_hi = u_hi.max(a.0.max(b.0));
-            } else {
-                let t = ((v - a.1) / (b.1 - a.1)).clamp(0.0, 1.0);
-                let u = a.0 + t * (b.0 - a.0);
-                u_lo = u_lo.min(u);
-                u_hi = u_hi.max(u);
-            }
-        }
+        let Some((u_lo, u_hi)) = convex_chord(hull, v, EDGE_EPS, EDGE_EPS) else {
+            continue;
+        };
         let c0 = (u_lo - EDGE_EPS).ceil().max(0.0);
         let c1 = (u_hi + EDGE_EPS).floor().min(width as f64 - 1.0);
         if c0 > c1 {

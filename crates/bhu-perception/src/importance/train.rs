@@ -143,7 +143,20 @@ pub fn train(
             }
             let mut grads = GradientsParams::from_grads(loss.backward(), &model);
             let grad_norm = clip_global_norm(&model, &mut grads, opts.grad_clip_norm);
+            if !grad_norm.is_finite() {
+                return Err(invalid(format!(
+                    "the gradient norm became {grad_norm} at step {}: lower the learning rate",
+                    step + 1
+                )));
+            }
             model = optim.step(opts.learning_rate, model, grads);
+            if let Some(path) = crate::params::first_non_finite(&model) {
+                return Err(invalid(format!(
+                    "after the update of step {}, {path} holds a NaN or an infinity: lower the \
+                     learning rate",
+                    step + 1
+                )));
+            }
             step += 1;
             on_step(&StepRow {
                 step,

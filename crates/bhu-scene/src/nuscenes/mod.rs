@@ -14,6 +14,8 @@
 //!   maps/<scene>.png        one semantic-prior map mask per scene (one `log` per scene)
 //!   splits.json             {"train": [...], "val": [...], "opt": [...]} scene names (bhu
 //!                           extension; "opt" may be absent: no opt scene)
+//!   v1.0-trainval/manifest.json   size and SHA-256 of every other file (bhu extension,
+//!                           written last; see [`manifest`])
 //! ```
 //!
 //! # Conventions
@@ -53,9 +55,12 @@
 //! - [`preprocess`]: PowerBEV's resize / crop (bit-exact with Pillow's `BILINEAR` on the same
 //!   decoded pixels), intrinsics update and camera → BEV extrinsics.
 //! - [`sequence`]: [`SequenceLoader`], the inputs of one 7-frame sequence with an LRU image cache.
+//! - [`manifest`]: the size and hash of every file, and the check that the files belong to the
+//!   tables.
 //! - [`fixture`]: a tiny hand-made dataset for tests, examples and benches.
 
 pub mod fixture;
+pub mod manifest;
 pub mod preprocess;
 pub mod reader;
 pub mod sequence;
@@ -189,6 +194,14 @@ pub enum DatasetError {
         /// Scene name.
         scene: String,
         /// What is wrong.
+        reason: String,
+    },
+    /// Files that do not match the dataset's manifest (see [`manifest`]).
+    #[error("{path}: {reason}")]
+    Manifest {
+        /// The manifest file.
+        path: String,
+        /// The first mismatch, naming the file.
         reason: String,
     },
     /// An image file that cannot be decoded, or whose size differs from its sample_data.

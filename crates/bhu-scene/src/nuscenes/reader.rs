@@ -400,6 +400,24 @@ impl Dataset {
         })
     }
 
+    /// Checks the files against the dataset's manifest ([`super::manifest::verify`]): every file
+    /// written with the tables is there, unchanged, and every camera image of `sample_data` is
+    /// one of them. Without a manifest (a dataset from another tool), only the camera images'
+    /// existence is checked. `progress(done, total)` is called as files are hashed.
+    pub fn verify_files(
+        &self,
+        progress: &(dyn Fn(usize, usize) + Sync),
+    ) -> Result<super::manifest::ManifestCheck, DatasetError> {
+        let required: Vec<&str> = self
+            .tables
+            .sample_data
+            .iter()
+            .filter(|sd| sd.fileformat == "jpg")
+            .map(|sd| sd.filename.as_str())
+            .collect();
+        super::manifest::verify(&self.root, &self.version, &required, progress)
+    }
+
     /// The dataset root.
     pub fn root(&self) -> &Path {
         &self.root
@@ -603,64 +621,106 @@ fn check_ref(
     }
 }
 
+/// Validates the tables and builds the views. The checks run in this order and the first failure
+/// is the error: unique tokens, values, foreign keys, logs listed by a map, one key frame per
+/// sample and channel, then scene by scene (in name order) its chain, and sample by sample its
+/// `LIDAR_TOP` and camera key frames, image sizes and intrinsics.
 fn build(t: &Tables) -> Result<Built, DatasetError> {
-    let i_cat = index("category", &t.category, |r| &r.token)?;
-    let i_attr = index("attribute", &t.attribute, |r| &r.token)?;
-    let i_vis = index("visibility", &t.visibility, |r| &r.token)?;
-    let i_inst = index("instance", &t.instance, |r| &r.token)?;
-    let i_sensor = index("sensor", &t.sensor, |r| &r.token)?;
-    let i_cs = index("calibrated_sensor", &t.calibrated_sensor, |r| &r.token)?;
-    let i_ego = index("ego_pose", &t.ego_pose, |r| &r.token)?;
-    let i_log = index("log", &t.log, |r| &r.token)?;
-    let i_scene = index("scene", &t.scene, |r| &r.token)?;
-    let i_sample = index("sample", &t.sample, |r| &r.token)?;
-    let i_sd = index("sample_data", &t.sample_data, |r| &r.token)?;
-    let i_ann = index("sample_annotation", &t.sample_annotation, |r| &r.token)?;
-    index("map", &t.map, |r| &r.token)?;
+    let ix = Indexes::new(t)?;
     check_values(t)?;
+    check_foreign_keys(t, &ix)?;
+    check_logs_mapped(t)?;
+    let camera_channels = camera_channels(t);
+    let links = SampleLinks::new(t, &ix)?;
+    let (scenes, samples) = scene_views(t, &ix, &camera_channels, &links)?;
+    Ok(Built {
+        camera_channels,
+        scenes,
+        samples,
+    })
+}
 
-    // Foreign keys.
+/// Token → row index of the tables that foreign keys point into.
+struct Indexes<'a> {
+    cat: Index<'a>,
+    attr: Index<'a>,
+    vis: Index<'a>,
+    inst: Index<'a>,
+    sensor: Index<'a>,
+    cs: Index<'a>,
+    ego: Index<'a>,
+    log: Index<'a>,
+    scene: Index<'a>,
+    sample: Index<'a>,
+    sd: Index<'a>,
+    ann: Index<'a>,
+}
+
+impl<'a> Indexes<'a> {
+    /// Indexes every table, checking that its tokens are unique (`map` is checked, not kept).
+    fn new(t: &'a Tables) -> Result<Indexes<'a>, DatasetError> {
+        let ix = Indexes {
+            cat: index("category", &t.category, |r| &r.token)?,
+            attr: index("attribute", &t.attribute, |r| &r.token)?,
+            vis: index("visibility", &t.visibility, |r| &r.token)?,
+            inst: index("instance", &t.instance, |r| &r.token)?,
+            sensor: index("sensor", &t.sensor, |r| &r.token)?,
+            cs: index("calibrated_sensor", &t.calibrated_sensor, |r| &r.token)?,
+            ego: index("ego_pose", &t.ego_pose, |r| &r.token)?,
+            log: index("log", &t.log, |r| &r.token)?,
+            scene: index("scene", &t.scene, |r| &r.token)?,
+            sample: index("sample", &t.sample, |r| &r.token)?,
+            sd: index("sample_data", &t.sample_data, |r| &r.token)?,
+            ann: index("sample_annotation", &t.sample_annotation, |r| &r.token)?,
+        };
+        index("map", &t.map, |r| &r.token)?;
+        Ok(ix)
+    }
+}
+
+/// Checks that every foreign key of every table resolves, table by table.
+fn check_foreign_keys(t: &Tables, ix: &Indexes<'_>) -> Result<(), DatasetError> {
     for r in &t.scene {
         let c = |f, tg, i, v| check_ref("scene", &r.token, f, tg, i, v, false);
-        c("log_token", "log", &i_log, &r.log_token)?;
+        c("log_token", "log", &ix.log, &r.log_token)?;
         c(
             "first_sample_token",
             "sample",
-            &i_sample,
+            &ix.sample,
             &r.first_sample_token,
         )?;
         c(
             "last_sample_token",
             "sample",
-            &i_sample,
+            &ix.sample,
             &r.last_sample_token,
         )?;
     }
     for r in &t.sample {
         let c = |f, tg, i, v, o| check_ref("sample", &r.token, f, tg, i, v, o);
-        c("scene_token", "scene", &i_scene, &r.scene_token, false)?;
-        c("prev", "sample", &i_sample, &r.prev, true)?;
-        c("next", "sample", &i_sample, &r.next, true)?;
+        c("scene_token", "scene", &ix.scene, &r.scene_token, false)?;
+        c("prev", "sample", &ix.sample, &r.prev, true)?;
+        c("next", "sample", &ix.sample, &r.next, true)?;
     }
     for r in &t.sample_data {
         let c = |f, tg, i, v, o| check_ref("sample_data", &r.token, f, tg, i, v, o);
-        c("sample_token", "sample", &i_sample, &r.sample_token, false)?;
+        c("sample_token", "sample", &ix.sample, &r.sample_token, false)?;
         c(
             "ego_pose_token",
             "ego_pose",
-            &i_ego,
+            &ix.ego,
             &r.ego_pose_token,
             false,
         )?;
         c(
             "calibrated_sensor_token",
             "calibrated_sensor",
-            &i_cs,
+            &ix.cs,
             &r.calibrated_sensor_token,
             false,
         )?;
-        c("prev", "sample_data", &i_sd, &r.prev, true)?;
-        c("next", "sample_data", &i_sd, &r.next, true)?;
+        c("prev", "sample_data", &ix.sd, &r.prev, true)?;
+        c("next", "sample_data", &ix.sd, &r.next, true)?;
     }
     for r in &t.calibrated_sensor {
         check_ref(
@@ -668,57 +728,60 @@ fn build(t: &Tables) -> Result<Built, DatasetError> {
             &r.token,
             "sensor_token",
             "sensor",
-            &i_sensor,
+            &ix.sensor,
             &r.sensor_token,
             false,
         )?;
     }
     for r in &t.sample_annotation {
         let c = |f, tg, i, v, o| check_ref("sample_annotation", &r.token, f, tg, i, v, o);
-        c("sample_token", "sample", &i_sample, &r.sample_token, false)?;
+        c("sample_token", "sample", &ix.sample, &r.sample_token, false)?;
         c(
             "instance_token",
             "instance",
-            &i_inst,
+            &ix.inst,
             &r.instance_token,
             false,
         )?;
         c(
             "visibility_token",
             "visibility",
-            &i_vis,
+            &ix.vis,
             &r.visibility_token,
             true,
         )?;
         for a in &r.attribute_tokens {
-            c("attribute_tokens", "attribute", &i_attr, a, false)?;
+            c("attribute_tokens", "attribute", &ix.attr, a, false)?;
         }
-        c("prev", "sample_annotation", &i_ann, &r.prev, true)?;
-        c("next", "sample_annotation", &i_ann, &r.next, true)?;
+        c("prev", "sample_annotation", &ix.ann, &r.prev, true)?;
+        c("next", "sample_annotation", &ix.ann, &r.next, true)?;
     }
     for r in &t.instance {
         let c = |f, tg, i, v| check_ref("instance", &r.token, f, tg, i, v, false);
-        c("category_token", "category", &i_cat, &r.category_token)?;
+        c("category_token", "category", &ix.cat, &r.category_token)?;
         c(
             "first_annotation_token",
             "sample_annotation",
-            &i_ann,
+            &ix.ann,
             &r.first_annotation_token,
         )?;
         c(
             "last_annotation_token",
             "sample_annotation",
-            &i_ann,
+            &ix.ann,
             &r.last_annotation_token,
         )?;
     }
     for r in &t.map {
         for l in &r.log_tokens {
-            check_ref("map", &r.token, "log_tokens", "log", &i_log, l, false)?;
+            check_ref("map", &r.token, "log_tokens", "log", &ix.log, l, false)?;
         }
     }
+    Ok(())
+}
 
-    // The devkit maps every log to a map (`log_to_map[log_token]`).
+/// Checks that some map lists every log, as the devkit needs (`log_to_map[log_token]`).
+fn check_logs_mapped(t: &Tables) -> Result<(), DatasetError> {
     let mapped: HashSet<&str> = t
         .map
         .iter()
@@ -731,8 +794,11 @@ fn build(t: &Tables) -> Result<Built, DatasetError> {
             reason: "no map lists this log in its log_tokens (the devkit needs one)".into(),
         });
     }
+    Ok(())
+}
 
-    // Channels.
+/// The camera channels of the `sensor` table, in natural order, without repeats.
+fn camera_channels(t: &Tables) -> Vec<String> {
     let mut camera_channels: Vec<String> = t
         .sensor
         .iter()
@@ -741,189 +807,82 @@ fn build(t: &Tables) -> Result<Built, DatasetError> {
         .collect();
     camera_channels.sort_by(|a, b| natural_cmp(a, b));
     camera_channels.dedup();
-    let channel_of_cs = |cs: usize| -> &str {
-        let s = i_sensor[t.calibrated_sensor[cs].sensor_token.as_str()];
-        &t.sensor[s].channel
-    };
+    camera_channels
+}
 
-    // Key frames per sample and channel; annotations per sample in table order.
-    let mut keyframes: Vec<HashMap<&str, usize>> = vec![HashMap::new(); t.sample.len()];
-    for (i, sd) in t.sample_data.iter().enumerate() {
-        if !sd.is_key_frame {
-            continue;
-        }
-        let s = i_sample[sd.sample_token.as_str()];
-        let ch = channel_of_cs(i_cs[sd.calibrated_sensor_token.as_str()]);
-        if let Some(prev) = keyframes[s].insert(ch, i) {
-            return Err(DatasetError::DuplicateChannel {
-                sample: t.sample[s].token.clone(),
-                channel: ch.into(),
-                first: t.sample_data[prev].token.clone(),
-                second: sd.token.clone(),
-            });
-        }
-    }
-    let mut anns: Vec<Vec<usize>> = vec![Vec::new(); t.sample.len()];
-    for (i, a) in t.sample_annotation.iter().enumerate() {
-        anns[i_sample[a.sample_token.as_str()]].push(i);
-    }
-    let mut samples_per_scene: Vec<usize> = vec![0; t.scene.len()];
-    for s in &t.sample {
-        samples_per_scene[i_scene[s.scene_token.as_str()]] += 1;
-    }
+/// What links to each sample: its key frames by channel, its annotations, and the sample count
+/// of each scene.
+struct SampleLinks<'a> {
+    /// Per sample: channel → row of its key-frame sample_data.
+    keyframes: Vec<HashMap<&'a str, usize>>,
+    /// Per sample: rows of its annotations, in table order.
+    anns: Vec<Vec<usize>>,
+    /// Per scene (table order): how many samples name it.
+    samples_per_scene: Vec<usize>,
+}
 
-    // Scenes in name order, samples in chain order.
+impl<'a> SampleLinks<'a> {
+    /// Groups key frames and annotations by sample, checking that no sample has two key frames
+    /// of one channel.
+    fn new(t: &'a Tables, ix: &Indexes<'a>) -> Result<SampleLinks<'a>, DatasetError> {
+        let channel_of_cs = |cs: usize| -> &str {
+            let s = ix.sensor[t.calibrated_sensor[cs].sensor_token.as_str()];
+            &t.sensor[s].channel
+        };
+        let mut keyframes: Vec<HashMap<&str, usize>> = vec![HashMap::new(); t.sample.len()];
+        for (i, sd) in t.sample_data.iter().enumerate() {
+            if !sd.is_key_frame {
+                continue;
+            }
+            let s = ix.sample[sd.sample_token.as_str()];
+            let ch = channel_of_cs(ix.cs[sd.calibrated_sensor_token.as_str()]);
+            if let Some(prev) = keyframes[s].insert(ch, i) {
+                return Err(DatasetError::DuplicateChannel {
+                    sample: t.sample[s].token.clone(),
+                    channel: ch.into(),
+                    first: t.sample_data[prev].token.clone(),
+                    second: sd.token.clone(),
+                });
+            }
+        }
+        let mut anns: Vec<Vec<usize>> = vec![Vec::new(); t.sample.len()];
+        for (i, a) in t.sample_annotation.iter().enumerate() {
+            anns[ix.sample[a.sample_token.as_str()]].push(i);
+        }
+        let mut samples_per_scene: Vec<usize> = vec![0; t.scene.len()];
+        for s in &t.sample {
+            samples_per_scene[ix.scene[s.scene_token.as_str()]] += 1;
+        }
+        Ok(SampleLinks {
+            keyframes,
+            anns,
+            samples_per_scene,
+        })
+    }
+}
+
+/// Builds the scene views in name order and their sample views in chain order, scene by scene
+/// (each scene's chain is checked before its samples are built).
+fn scene_views(
+    t: &Tables,
+    ix: &Indexes<'_>,
+    camera_channels: &[String],
+    links: &SampleLinks<'_>,
+) -> Result<(Vec<SceneView>, Vec<SampleView>), DatasetError> {
     let mut scene_order: Vec<usize> = (0..t.scene.len()).collect();
     scene_order.sort_by(|&a, &b| t.scene[a].name.cmp(&t.scene[b].name));
     let mut scenes = Vec::with_capacity(t.scene.len());
     let mut samples = Vec::with_capacity(t.sample.len());
     for sc in scene_order {
         let scene = &t.scene[sc];
-        let broken = |reason: String| DatasetError::BrokenChain {
-            scene: scene.name.clone(),
-            reason,
-        };
-        let mut chain: Vec<usize> = Vec::new();
-        let mut cur = scene.first_sample_token.as_str();
-        let mut prev = "";
-        while !cur.is_empty() {
-            let s = *i_sample
-                .get(cur)
-                .ok_or_else(|| broken(format!("next points to missing sample {cur}")))?;
-            let rec = &t.sample[s];
-            if rec.scene_token != scene.token {
-                return Err(broken(format!(
-                    "sample {cur} belongs to scene token {}",
-                    rec.scene_token
-                )));
-            }
-            if rec.prev != prev {
-                return Err(broken(format!(
-                    "sample {cur}: prev is {:?}, expected {prev:?}",
-                    rec.prev
-                )));
-            }
-            if chain.len() >= samples_per_scene[sc] {
-                return Err(broken(format!(
-                    "the chain loops or is longer than the scene's {} samples",
-                    samples_per_scene[sc]
-                )));
-            }
-            if let Some(&last) = chain.last() {
-                if rec.timestamp < t.sample[last].timestamp {
-                    return Err(broken(format!(
-                        "sample {cur} is earlier than the sample before it"
-                    )));
-                }
-            }
-            chain.push(s);
-            prev = cur;
-            cur = &rec.next;
-        }
-        if chain.len() != samples_per_scene[sc] {
-            return Err(broken(format!(
-                "the chain from first_sample_token has {} samples, the scene has {}",
-                chain.len(),
-                samples_per_scene[sc]
-            )));
-        }
-        if prev != scene.last_sample_token {
-            return Err(broken(format!(
-                "the chain ends at {prev}, last_sample_token is {}",
-                scene.last_sample_token
-            )));
-        }
-        let location = t.log[i_log[scene.log_token.as_str()]].location.clone();
+        let chain = scene_chain(t, ix, scene, links.samples_per_scene[sc])?;
+        let location = t.log[ix.log[scene.log_token.as_str()]].location.clone();
 
         let mut tokens = Vec::with_capacity(chain.len());
         for (index, &s) in chain.iter().enumerate() {
-            let rec = &t.sample[s];
-            let kf = &keyframes[s];
-            let need = |ch: &str| -> Result<&SampleData, DatasetError> {
-                kf.get(ch)
-                    .map(|&i| &t.sample_data[i])
-                    .ok_or_else(|| DatasetError::MissingChannel {
-                        sample: rec.token.clone(),
-                        channel: ch.into(),
-                    })
-            };
-            let ego = |sd: &SampleData| {
-                let e = &t.ego_pose[i_ego[sd.ego_pose_token.as_str()]];
-                Pose {
-                    translation: e.translation,
-                    rotation: e.rotation,
-                }
-            };
-            let lidar_pose = ego(need(LIDAR_CHANNEL)?);
-            let mut cameras = Vec::with_capacity(camera_channels.len());
-            for ch in &camera_channels {
-                let sd = need(ch)?;
-                if sd.width == 0 || sd.height == 0 {
-                    return Err(DatasetError::InvalidRecord {
-                        table: "sample_data".into(),
-                        token: sd.token.clone(),
-                        reason: format!(
-                            "camera {ch} key frame: width × height {} × {} must be at least 1 × 1 \
-                             pixels",
-                            sd.width, sd.height
-                        ),
-                    });
-                }
-                let cs = &t.calibrated_sensor[i_cs[sd.calibrated_sensor_token.as_str()]];
-                let intrinsics = intrinsics_of(cs)?;
-                cameras.push(CameraView {
-                    channel: ch.clone(),
-                    sample_data_token: sd.token.clone(),
-                    filename: sd.filename.clone(),
-                    width: sd.width,
-                    height: sd.height,
-                    timestamp_us: sd.timestamp,
-                    intrinsics,
-                    sensor_to_body: Pose {
-                        translation: cs.translation,
-                        rotation: cs.rotation,
-                    },
-                    body_to_world: ego(sd),
-                });
-            }
-            let annotations = anns[s]
-                .iter()
-                .map(|&a| {
-                    let a = &t.sample_annotation[a];
-                    let inst = &t.instance[i_inst[a.instance_token.as_str()]];
-                    let category_name =
-                        t.category[i_cat[inst.category_token.as_str()]].name.clone();
-                    let visibility_level = if a.visibility_token.is_empty() {
-                        0
-                    } else {
-                        level_of(&t.visibility[i_vis[a.visibility_token.as_str()]])
-                    };
-                    AnnotationView {
-                        token: a.token.clone(),
-                        instance_token: a.instance_token.clone(),
-                        category_name,
-                        translation: a.translation,
-                        size: a.size,
-                        rotation: a.rotation,
-                        visibility_level,
-                        attribute_names: a
-                            .attribute_tokens
-                            .iter()
-                            .map(|x| t.attribute[i_attr[x.as_str()]].name.clone())
-                            .collect(),
-                    }
-                })
-                .collect();
-            tokens.push(rec.token.clone());
-            samples.push(SampleView {
-                token: rec.token.clone(),
-                scene_name: scene.name.clone(),
-                index,
-                timestamp_us: rec.timestamp,
-                lidar_pose,
-                cameras,
-                annotations,
-            });
+            let sample = sample_view(t, ix, camera_channels, links, scene, index, s)?;
+            tokens.push(sample.token.clone());
+            samples.push(sample);
         }
         scenes.push(SceneView {
             token: scene.token.clone(),
@@ -933,11 +892,186 @@ fn build(t: &Tables) -> Result<Built, DatasetError> {
             samples: tokens,
         });
     }
-    Ok(Built {
-        camera_channels,
-        scenes,
-        samples,
+    Ok((scenes, samples))
+}
+
+/// Follows `scene`'s `first_sample_token` / `next` chain, checking that it covers exactly the
+/// scene's `n_samples` samples in time order and ends at `last_sample_token`; the sample rows.
+fn scene_chain(
+    t: &Tables,
+    ix: &Indexes<'_>,
+    scene: &Scene,
+    n_samples: usize,
+) -> Result<Vec<usize>, DatasetError> {
+    let broken = |reason: String| DatasetError::BrokenChain {
+        scene: scene.name.clone(),
+        reason,
+    };
+    let mut chain: Vec<usize> = Vec::new();
+    let mut cur = scene.first_sample_token.as_str();
+    let mut prev = "";
+    while !cur.is_empty() {
+        let s = *ix
+            .sample
+            .get(cur)
+            .ok_or_else(|| broken(format!("next points to missing sample {cur}")))?;
+        let rec = &t.sample[s];
+        if rec.scene_token != scene.token {
+            return Err(broken(format!(
+                "sample {cur} belongs to scene token {}",
+                rec.scene_token
+            )));
+        }
+        if rec.prev != prev {
+            return Err(broken(format!(
+                "sample {cur}: prev is {:?}, expected {prev:?}",
+                rec.prev
+            )));
+        }
+        if chain.len() >= n_samples {
+            return Err(broken(format!(
+                "the chain loops or is longer than the scene's {n_samples} samples"
+            )));
+        }
+        if let Some(&last) = chain.last() {
+            if rec.timestamp < t.sample[last].timestamp {
+                return Err(broken(format!(
+                    "sample {cur} is earlier than the sample before it"
+                )));
+            }
+        }
+        chain.push(s);
+        prev = cur;
+        cur = &rec.next;
+    }
+    if chain.len() != n_samples {
+        return Err(broken(format!(
+            "the chain from first_sample_token has {} samples, the scene has {}",
+            chain.len(),
+            n_samples
+        )));
+    }
+    if prev != scene.last_sample_token {
+        return Err(broken(format!(
+            "the chain ends at {prev}, last_sample_token is {}",
+            scene.last_sample_token
+        )));
+    }
+    Ok(chain)
+}
+
+/// Builds the view of sample row `s`, the `index`-th of `scene`, checking that it has a key
+/// frame of `LIDAR_TOP` and then of each camera channel.
+fn sample_view(
+    t: &Tables,
+    ix: &Indexes<'_>,
+    camera_channels: &[String],
+    links: &SampleLinks<'_>,
+    scene: &Scene,
+    index: usize,
+    s: usize,
+) -> Result<SampleView, DatasetError> {
+    let rec = &t.sample[s];
+    let kf = &links.keyframes[s];
+    let need = |ch: &str| -> Result<&SampleData, DatasetError> {
+        kf.get(ch)
+            .map(|&i| &t.sample_data[i])
+            .ok_or_else(|| DatasetError::MissingChannel {
+                sample: rec.token.clone(),
+                channel: ch.into(),
+            })
+    };
+    let lidar_pose = ego_pose_of(t, ix, need(LIDAR_CHANNEL)?);
+    let mut cameras = Vec::with_capacity(camera_channels.len());
+    for ch in camera_channels {
+        cameras.push(camera_view(t, ix, ch, need(ch)?)?);
+    }
+    let annotations = links.anns[s]
+        .iter()
+        .map(|&a| annotation_view(t, ix, &t.sample_annotation[a]))
+        .collect();
+    Ok(SampleView {
+        token: rec.token.clone(),
+        scene_name: scene.name.clone(),
+        index,
+        timestamp_us: rec.timestamp,
+        lidar_pose,
+        cameras,
+        annotations,
     })
+}
+
+/// The body → world pose of a sample_data's `ego_pose`.
+fn ego_pose_of(t: &Tables, ix: &Indexes<'_>, sd: &SampleData) -> Pose {
+    let e = &t.ego_pose[ix.ego[sd.ego_pose_token.as_str()]];
+    Pose {
+        translation: e.translation,
+        rotation: e.rotation,
+    }
+}
+
+/// Builds the view of camera key frame `sd` of channel `ch`, checking its image size and
+/// intrinsics.
+fn camera_view(
+    t: &Tables,
+    ix: &Indexes<'_>,
+    ch: &str,
+    sd: &SampleData,
+) -> Result<CameraView, DatasetError> {
+    if sd.width == 0 || sd.height == 0 {
+        return Err(DatasetError::InvalidRecord {
+            table: "sample_data".into(),
+            token: sd.token.clone(),
+            reason: format!(
+                "camera {ch} key frame: width × height {} × {} must be at least 1 × 1 \
+                 pixels",
+                sd.width, sd.height
+            ),
+        });
+    }
+    let cs = &t.calibrated_sensor[ix.cs[sd.calibrated_sensor_token.as_str()]];
+    let intrinsics = intrinsics_of(cs)?;
+    Ok(CameraView {
+        channel: ch.to_string(),
+        sample_data_token: sd.token.clone(),
+        filename: sd.filename.clone(),
+        width: sd.width,
+        height: sd.height,
+        timestamp_us: sd.timestamp,
+        intrinsics,
+        sensor_to_body: Pose {
+            translation: cs.translation,
+            rotation: cs.rotation,
+        },
+        body_to_world: ego_pose_of(t, ix, sd),
+    })
+}
+
+/// Builds the view of annotation `a`: category, visibility level and attribute names resolved.
+fn annotation_view(t: &Tables, ix: &Indexes<'_>, a: &SampleAnnotation) -> AnnotationView {
+    let inst = &t.instance[ix.inst[a.instance_token.as_str()]];
+    let category_name = t.category[ix.cat[inst.category_token.as_str()]]
+        .name
+        .clone();
+    let visibility_level = if a.visibility_token.is_empty() {
+        0
+    } else {
+        level_of(&t.visibility[ix.vis[a.visibility_token.as_str()]])
+    };
+    AnnotationView {
+        token: a.token.clone(),
+        instance_token: a.instance_token.clone(),
+        category_name,
+        translation: a.translation,
+        size: a.size,
+        rotation: a.rotation,
+        visibility_level,
+        attribute_names: a
+            .attribute_tokens
+            .iter()
+            .map(|x| t.attribute[ix.attr[x.as_str()]].name.clone())
+            .collect(),
+    }
 }
 
 /// Checks the numeric fields of every record (see the module documentation): quaternions, box

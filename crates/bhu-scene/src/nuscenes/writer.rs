@@ -19,9 +19,10 @@
 //! `sample_data/<scene>/<channel>/<index>`, `sample_annotation/<scene>/<instance>/<index>`, so the
 //! same input gives byte-identical tables. Visibility tokens are `"1"` … `"4"` as in nuScenes.
 
-use std::collections::{BTreeSet, HashMap, HashSet};
+use std::collections::{BTreeMap, BTreeSet, HashMap, HashSet};
 use std::path::{Path, PathBuf};
 
+use super::manifest::{FileEntry, Manifest, MANIFEST_FILE, MANIFEST_FORMAT};
 use super::reader::Splits;
 use super::tables::*;
 use super::{create_dir_all, natural_cmp, token, write_atomic, DatasetError, LIDAR_CHANNEL};
@@ -64,6 +65,7 @@ pub struct NuScenesWriter {
     splits: Option<(Vec<String>, Vec<String>)>,
     opt_scenes: Vec<String>,
     check_images: bool,
+    files: BTreeMap<String, FileEntry>,
 }
 
 impl NuScenesWriter {
@@ -93,6 +95,7 @@ impl NuScenesWriter {
             splits: None,
             opt_scenes: Vec::new(),
             check_images: true,
+            files: BTreeMap::new(),
         })
     }
 
@@ -130,7 +133,16 @@ impl NuScenesWriter {
         Ok(dir)
     }
 
-    /// Whether [`finish`](Self::finish) checks that every camera image exists (default true).
+    /// Records the bytes written to `filename` (relative to the root) for the manifest. A camera
+    /// image the caller wrote should be recorded from the bytes it produced, so that a file a
+    /// second writer replaced later no longer matches; an image left unrecorded is hashed from
+    /// disk by [`finish`](Self::finish).
+    pub fn record_file(&mut self, filename: &str, entry: FileEntry) {
+        self.files.insert(filename.to_string(), entry);
+    }
+
+    /// Whether [`finish`](Self::finish) checks that every camera image exists and writes the
+    /// manifest (default true).
     pub fn set_check_images(&mut self, check: bool) {
         self.check_images = check;
     }
@@ -353,8 +365,11 @@ impl NuScenesWriter {
 
         // Files: map mask and the empty virtual-lidar files.
         write_atomic(&self.root.join(&map_filename), map_png)?;
+        self.files
+            .insert(map_filename.clone(), FileEntry::of(map_png));
         for f in &lidar_files {
             write_atomic(&self.root.join(f), &[])?;
+            self.files.insert(f.clone(), FileEntry::of(&[]));
         }
 
         // Commit.
@@ -374,9 +389,10 @@ impl NuScenesWriter {
         Ok(())
     }
 
-    /// Writes the 13 tables to `root/<version>/<table>.json` and `root/splits.json` (keys
-    /// `train`, `val`, `opt`), each atomically (temporary file + rename), and returns the table
-    /// folder. Fails if no scene was added (the devkit needs a non-empty `map` table), if the
+    /// Writes the 13 tables to `root/<version>/<table>.json`, `root/splits.json` (keys
+    /// `train`, `val`, `opt`) and, last, `root/<version>/manifest.json` (the size and SHA-256 of
+    /// every file, see [`super::manifest`]), each atomically (temporary file + rename), and
+    /// returns the table folder. Fails if no scene was added (the devkit needs a non-empty `map` table), if the
     /// splits name unknown scenes or overlap, or (unless disabled with
     /// [`set_check_images`](Self::set_check_images)) if a camera image is missing
     /// ([`DatasetError::MissingFile`] naming it).
@@ -394,6 +410,11 @@ impl NuScenesWriter {
                         return Err(DatasetError::MissingFile {
                             path: p.display().to_string(),
                         });
+                    }
+                    if !self.files.contains_key(&sd.filename) {
+                        let bytes = std::fs::read(&p).map_err(|e| DatasetError::io(&p, e))?;
+                        self.files
+                            .insert(sd.filename.clone(), FileEntry::of(&bytes));
                     }
                 }
             }
@@ -463,10 +484,26 @@ impl NuScenesWriter {
         create_dir_all(&dir)?;
         for (name, bytes) in self.tables.to_json() {
             write_atomic(&dir.join(format!("{name}.json")), &bytes)?;
+            self.files.insert(
+                format!("{}/{name}.json", self.version),
+                FileEntry::of(&bytes),
+            );
         }
         let mut s = serde_json::to_vec_pretty(&splits).expect("splits serialise");
         s.push(b'\n');
         write_atomic(&self.root.join(super::SPLITS_FILE), &s)?;
+        self.files
+            .insert(super::SPLITS_FILE.to_string(), FileEntry::of(&s));
+        if self.check_images {
+            // Last: a dataset whose manifest exists was written to the end.
+            let manifest = Manifest {
+                format: MANIFEST_FORMAT.to_string(),
+                files: std::mem::take(&mut self.files),
+            };
+            let mut m = serde_json::to_vec_pretty(&manifest).expect("manifest serialises");
+            m.push(b'\n');
+            write_atomic(&dir.join(MANIFEST_FILE), &m)?;
+        }
         Ok(dir)
     }
 
