@@ -300,6 +300,9 @@ fn channel(a: &ChannelArgs) -> Result<()> {
     if a.frames == 0 {
         bail!("--frames must be ≥ 1");
     }
+    if a.out.is_dir() {
+        bail!("--out {} is a folder; give a .npy path", a.out.display());
+    }
     if sidecar_path(&a.out) == a.out {
         bail!(
             "--out {} would be overwritten by the JSON sidecar; use a .npy path",
@@ -316,15 +319,15 @@ fn channel(a: &ChannelArgs) -> Result<()> {
     ];
     // Frames are streamed to the file (memory stays one frame); the file must fit on the disk.
     let file_bytes = cfg.frame_channel_bytes() as u128 * a.frames as u128;
-    if let Some(dir) = a.out.parent().filter(|d| !d.as_os_str().is_empty()) {
-        ensure_dir(dir)?;
-    }
     crate::output::check_disk(
         &a.out,
         file_bytes,
         &format!("--frames {}", a.frames),
         "generate fewer frames per file",
     )?;
+    if let Some(dir) = a.out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        ensure_dir(dir)?;
+    }
     let sim = ChannelSimulator::new(cfg.clone(), a.seed)?;
     let head = json!({
         "file": a.out.file_name().map(|s| s.to_string_lossy().into_owned()),
@@ -360,8 +363,10 @@ fn channel(a: &ChannelArgs) -> Result<()> {
     }
     bar.finish_and_clear();
     sidecar.write_all(b"\n  ]\n}\n")?;
-    sidecar.commit()?;
-    if let Err(e) = writer.finish() {
+    // Both complete and synced first; then the two renames, the sidecar first.
+    let array = writer.prepare()?;
+    sidecar.prepare()?.commit()?;
+    if let Err(e) = array.commit() {
         let _ = std::fs::remove_file(sidecar_path(&a.out));
         return Err(e).with_context(|| format!("writing {}", a.out.display()));
     }

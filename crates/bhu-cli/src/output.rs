@@ -8,10 +8,10 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     bhu_npy::write_atomic(path, bytes).with_context(|| format!("writing {}", path.display()))
 }
 
-/// Writes a set of files so that either all of them are written or none is changed: targets
-/// that are folders are refused first, every file is written to a temporary sibling, and only
-/// when all are on disk are they renamed into place (if a rename still fails, the files this call
-/// already put in place are removed).
+/// Writes a set of files so that a failure leaves none of them: targets that are folders are
+/// refused first, every file is written and synced to a temporary sibling, and only when all are
+/// on disk are they renamed into place. If a rename still fails, the files this call already put
+/// in place are removed (a file that was there before under one of the names is not restored).
 pub fn write_all_atomic(files: &[(std::path::PathBuf, Vec<u8>)]) -> Result<()> {
     for (path, _) in files {
         if path.is_dir() {
@@ -28,7 +28,9 @@ pub fn write_all_atomic(files: &[(std::path::PathBuf, Vec<u8>)]) -> Result<()> {
     let mut temps = Vec::with_capacity(files.len());
     for (path, bytes) in files {
         let tmp = tmp_of(path);
-        if let Err(e) = std::fs::write(&tmp, bytes) {
+        let written = std::fs::File::create(&tmp)
+            .and_then(|mut f| std::io::Write::write_all(&mut f, bytes).and_then(|()| f.sync_all()));
+        if let Err(e) = written {
             let _ = std::fs::remove_file(&tmp);
             for t in &temps {
                 let _ = std::fs::remove_file(t);
@@ -77,7 +79,8 @@ pub const DEFAULT_MEMORY_LIMIT_BYTES: u64 = 16_000_000_000;
 
 /// The memory one command may plan for buffers whose size comes from its options or input:
 /// `BHU_MEMORY_LIMIT_GB` when set (a positive number), else half of the machine's memory
-/// (`/proc/meminfo`) and at most 16 GB (16 GB where the machine's memory is unknown).
+/// (`/proc/meminfo`, or the container's cgroup limit when lower) and at most 16 GB (16 GB where
+/// the memory is unknown).
 pub fn memory_limit_bytes() -> Result<u64> {
     if let Ok(text) = std::env::var(MEMORY_LIMIT_ENV) {
         let gb: f64 = text
@@ -90,12 +93,20 @@ pub fn memory_limit_bytes() -> Result<u64> {
             })?;
         return Ok((gb * 1e9) as u64);
     }
-    let total = std::fs::read_to_string("/proc/meminfo").ok().and_then(|m| {
+    let machine = std::fs::read_to_string("/proc/meminfo").ok().and_then(|m| {
         m.lines()
             .find_map(|l| l.strip_prefix("MemTotal:"))
             .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<u64>().ok())
             .map(|kb| kb * 1024)
     });
+    // A container's own limit (cgroup v2), where one is set.
+    let container = std::fs::read_to_string("/sys/fs/cgroup/memory.max")
+        .ok()
+        .and_then(|t| t.trim().parse::<u64>().ok());
+    let total = match (machine, container) {
+        (Some(m), Some(c)) => Some(m.min(c)),
+        (m, c) => m.or(c),
+    };
     Ok(total.map_or(DEFAULT_MEMORY_LIMIT_BYTES, |t| {
         (t / 2).min(DEFAULT_MEMORY_LIMIT_BYTES)
     }))
@@ -120,17 +131,29 @@ pub fn check_memory(what: &str, bytes: u128, advice: &str) -> Result<()> {
 /// Bytes free for this user on the file system holding `path` (its folder); `None` where that
 /// cannot be read.
 pub fn free_disk_bytes(path: &Path) -> Option<u64> {
-    let dir = match path.parent() {
+    // The nearest folder that exists (the target's folder may not be created yet).
+    let mut dir = match path.parent() {
         Some(d) if !d.as_os_str().is_empty() => d,
         _ => Path::new("."),
     };
+    while !dir.is_dir() {
+        dir = match dir.parent() {
+            Some(d) if !d.as_os_str().is_empty() => d,
+            _ => Path::new("."),
+        };
+    }
     let c = std::ffi::CString::new(dir.as_os_str().as_encoded_bytes()).ok()?;
     let mut st: libc::statvfs = unsafe { std::mem::zeroed() };
     // SAFETY: `c` is a valid NUL-terminated path and `st` a writable statvfs.
     if unsafe { libc::statvfs(c.as_ptr(), &mut st) } != 0 {
         return None;
     }
-    Some((st.f_bavail as u64).saturating_mul(st.f_frsize as u64))
+    let block = if st.f_frsize > 0 {
+        st.f_frsize
+    } else {
+        st.f_bsize
+    };
+    Some((st.f_bavail as u64).saturating_mul(block as u64))
 }
 
 /// Refuses to write a file of `bytes` to `path` when the disk holding it has less free space,

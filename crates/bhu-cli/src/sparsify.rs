@@ -293,24 +293,34 @@ pub fn load_image(path: &Path, resize: Option<&str>, max_pixels: u64) -> Result<
         .into_dimensions()
         .with_context(|| format!("cannot read image {}", path.display()))?;
     let size = resize.map(parse_size).transpose()?;
-    for (what, (w, h)) in [("is", (w0, h0))]
-        .into_iter()
-        .chain(size.map(|s| ("is resized to", s)))
-    {
-        let pixels = w as u64 * h as u64;
-        if pixels > max_pixels {
-            bail!(
-                "{} {what} {w}×{h} = {pixels} pixels, above --max-image-pixels {max_pixels} (the \
-                 largest frame a default receiver accepts): --resize it, or raise \
-                 --max-image-pixels",
-                path.display()
-            );
-        }
+    // The image that is sent must fit the limit; a file that is resized only has to be decodable
+    // (the format's ceiling) and fit in memory.
+    let (w, h) = size.unwrap_or((w0, h0));
+    let pixels = w as u64 * h as u64;
+    if pixels > max_pixels {
+        bail!(
+            "{} {} {w}×{h} = {pixels} pixels, above --max-image-pixels {max_pixels} (the largest \
+             frame a default receiver accepts): --resize it, or raise --max-image-pixels",
+            path.display(),
+            if size.is_some() {
+                "is resized to"
+            } else {
+                "is"
+            }
+        );
     }
-    let largest = (w0 as u128 * h0 as u128).max(size.map_or(0, |(w, h)| w as u128 * h as u128));
+    let source = w0 as u64 * h0 as u64;
+    if source > bhu_sparse::packet::MAX_PIXELS {
+        bail!(
+            "{} is {w0}×{h0} = {source} pixels, above the format's ceiling of {}",
+            path.display(),
+            bhu_sparse::packet::MAX_PIXELS
+        );
+    }
+    let (lw, lh) = if source >= pixels { (w0, h0) } else { (w, h) };
     crate::output::check_memory(
-        &format!("{} ({w0}×{h0})", path.display()),
-        largest * SPARSIFY_BYTES_PER_PIXEL,
+        &format!("{} at {lw}×{lh}", path.display()),
+        source.max(pixels) as u128 * SPARSIFY_BYTES_PER_PIXEL,
         "--resize it to a smaller size",
     )?;
     let dynimg = open()?

@@ -94,6 +94,29 @@ fn importance_train_refuses_channels_beyond_memory() {
     assert!(!out.exists());
 }
 
+/// A batch size whose activations overflow any integer is refused by the estimate, not by a
+/// panic or a wrapped product.
+#[test]
+fn importance_train_refuses_an_absurd_batch_size() {
+    let dir = tmp();
+    let out = dir.path().join("run");
+    fails(
+        &[
+            "importance",
+            "train",
+            "--data",
+            "no-such-dataset",
+            "--out",
+            s(&out),
+            "--batch-size",
+            "18446744073709551615",
+        ],
+        dir.path(),
+        &["--batch-size 18446744073709551615", "GB of memory"],
+    );
+    assert!(!out.exists());
+}
+
 #[test]
 fn scene_generate_refuses_a_dataset_whose_tables_exceed_memory() {
     let dir = tmp();
@@ -163,4 +186,38 @@ fn sparsify_refuses_an_image_beyond_the_limits_before_decoding_it() {
         "{stderr}"
     );
     assert!(!out.exists());
+}
+
+/// The limit is on the image that is sent: a 4000×3000 photo above it passes with a --resize
+/// below it (the source only has to fit in memory), and is refused without.
+#[test]
+fn sparsify_limits_the_resized_image_not_the_source() {
+    let dir = tmp();
+    let png = dir.path().join("photo.png");
+    let mut bytes = Vec::new();
+    image::ImageEncoder::write_image(
+        image::codecs::png::PngEncoder::new(&mut bytes),
+        &vec![128u8; 4000 * 3000],
+        4000,
+        3000,
+        image::ColorType::L8,
+    )
+    .unwrap();
+    std::fs::write(&png, bytes).unwrap();
+    let out = dir.path().join("out");
+    let args = [
+        "sparsify",
+        "--image",
+        s(&png),
+        "--kappa",
+        "0.1",
+        "--out",
+        s(&out),
+    ];
+    fails(&args, dir.path(), &["4000×3000 = 12000000 pixels"]);
+    assert!(!out.exists());
+    let mut resized = args.to_vec();
+    resized.extend(["--resize", "480x224"]);
+    common::ok(&resized, dir.path());
+    assert!(out.join("packet.bin").is_file());
 }

@@ -1465,6 +1465,16 @@ fn info_names_a_file_that_does_not_match_the_manifest() {
         dir.path(),
         &["manifest.json", "scene.json"],
     );
+    // A manifest naming a file outside the dataset is refused before anything is read.
+    let m = copy.join("v1.0-trainval/manifest.json");
+    let mut manifest: Value = serde_json::from_slice(&std::fs::read(&m).unwrap()).unwrap();
+    manifest["files"]["../outside.bin"] = serde_json::json!({"bytes": 0, "sha256": "00"});
+    std::fs::write(&m, manifest.to_string()).unwrap();
+    fails(
+        &["scene", "info", s(&copy)],
+        dir.path(),
+        &["../outside.bin", "not a relative path"],
+    );
 }
 
 /// A dataset without a manifest (written by another tool) is read; `info` says its files were

@@ -413,22 +413,60 @@ impl AtomicFile {
     }
 
     /// Flushes, syncs and renames the file into place.
-    pub fn commit(mut self) -> Result<(), NpyError> {
-        let Some(file) = self.file.take() else {
-            return Ok(());
+    pub fn commit(self) -> Result<(), NpyError> {
+        self.prepare()?.commit()
+    }
+
+    /// Flushes and syncs the temporary file, leaving only the rename to do: files that must
+    /// appear together are all prepared first, then committed one right after the other.
+    pub fn prepare(mut self) -> Result<PreparedFile, NpyError> {
+        let io = |source| NpyError::Io {
+            path: self.path.display().to_string(),
+            source,
         };
-        let result = file
-            .into_inner()
+        let Some(file) = self.file.take() else {
+            return Err(io(std::io::Error::other("already committed")));
+        };
+        let prepared = PreparedFile {
+            path: self.path.clone(),
+            tmp: Some(self.tmp.clone()),
+        };
+        file.into_inner()
             .map_err(|e| e.into_error())
             .and_then(|f| f.sync_all())
-            .and_then(|_| std::fs::rename(&self.tmp, &self.path));
-        result.map_err(|source| {
-            let _ = std::fs::remove_file(&self.tmp);
+            .map_err(io)?;
+        Ok(prepared)
+    }
+}
+
+/// A complete, synced temporary file waiting for its rename ([`AtomicFile::prepare`]); dropped
+/// uncommitted, it removes the temporary file.
+pub struct PreparedFile {
+    path: std::path::PathBuf,
+    tmp: Option<std::path::PathBuf>,
+}
+
+impl PreparedFile {
+    /// Renames the file into place.
+    pub fn commit(mut self) -> Result<(), NpyError> {
+        let Some(tmp) = self.tmp.take() else {
+            return Ok(());
+        };
+        std::fs::rename(&tmp, &self.path).map_err(|source| {
+            let _ = std::fs::remove_file(&tmp);
             NpyError::Io {
                 path: self.path.display().to_string(),
                 source,
             }
         })
+    }
+}
+
+impl Drop for PreparedFile {
+    fn drop(&mut self) {
+        if let Some(tmp) = self.tmp.take() {
+            let _ = std::fs::remove_file(tmp);
+        }
     }
 }
 
@@ -481,13 +519,19 @@ impl NpyC128Writer {
 
     /// Checks that every element was written and renames the file into place.
     pub fn finish(self) -> Result<(), NpyError> {
+        self.prepare()?.commit()
+    }
+
+    /// Checks that every element was written and syncs the file, leaving the rename
+    /// ([`AtomicFile::prepare`]).
+    pub fn prepare(self) -> Result<PreparedFile, NpyError> {
         if self.written != self.expected {
             return Err(NpyError::Format(format!(
                 "{} of {} elements written",
                 self.written, self.expected
             )));
         }
-        self.file.commit()
+        self.file.prepare()
     }
 }
 

@@ -68,6 +68,39 @@ fn toml_errors_name_the_key() {
     assert!(err("[temporal]\nin_channels = 3\n").contains("temporal.in_channels"));
 }
 
+/// Diverged weights are named: a NaN anywhere (with its parameter path), and a σ_u whose window
+/// leaves the interpolation's limit although every value is finite.
+#[test]
+fn check_parameters_names_what_diverged() {
+    use burn::module::Param;
+    use burn::tensor::Tensor;
+    let device = Device::flex();
+    let cfg = tiny();
+    let mut model = cfg.init_seeded(1, &device).unwrap();
+    model.check_parameters().unwrap();
+    let uavs = model.interp.uavs();
+    let mut log_sigma = vec![0.0f32; uavs];
+    log_sigma[uavs - 1] = 10.0; // σ = e¹⁰ ≈ 22026 px: radius ≈ 66079 > 1024
+    model.interp.log_sigma = Param::from_tensor(Tensor::from_floats(log_sigma.as_slice(), &device));
+    let msg = model.check_parameters().unwrap_err().to_string();
+    assert!(
+        msg.contains(&format!("UAV {}", uavs - 1)) && msg.contains("above 1024"),
+        "{msg}"
+    );
+    let mut model = cfg.init_seeded(1, &device).unwrap();
+    let w = model.backbone.patch_embed.proj.weight.val();
+    let dims = w.dims();
+    let mut values = vec![0.5f32; dims.iter().product()];
+    values[3] = f32::NAN;
+    model.backbone.patch_embed.proj.weight =
+        Param::from_tensor(Tensor::<1>::from_floats(values.as_slice(), &device).reshape(dims));
+    let msg = model.check_parameters().unwrap_err().to_string();
+    assert!(
+        msg.contains("backbone.patch_embed.proj.weight") && msg.contains("NaN"),
+        "{msg}"
+    );
+}
+
 #[test]
 fn checkpoint_round_trip_and_named_mismatches() {
     let device = Device::flex();

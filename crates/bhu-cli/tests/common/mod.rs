@@ -11,6 +11,7 @@ pub fn bhu(args: &[&str], cwd: &Path) -> Output {
         .args(args)
         .current_dir(cwd)
         .env("RUST_BACKTRACE", "0")
+        .env_remove("BHU_MEMORY_LIMIT_GB")
         .output()
         .expect("the bhu binary runs")
 }

@@ -64,6 +64,19 @@ impl ImportanceNetConfig {
                 self.channels
             ));
         }
+        // Far above any useful width; keeps the parameter count and the memory estimate exact.
+        if self.channels.len() > 64 || self.channels.iter().any(|&c| c > 1 << 20) {
+            return bad(format!(
+                "at most 64 stages of at most 1048576 channels, got {:?}",
+                self.channels
+            ));
+        }
+        if self.blocks_per_stage > 64 {
+            return bad(format!(
+                "blocks_per_stage must be at most 64, got {}",
+                self.blocks_per_stage
+            ));
+        }
         if self.blocks_per_stage == 0 {
             return bad("blocks_per_stage must be at least 1".into());
         }
@@ -104,17 +117,21 @@ impl ImportanceNetConfig {
     /// two moments (4 × 4 bytes per parameter), and per 3×3 block the f32 activations kept for
     /// the backward pass (convolution, BatchNorm and ReLU outputs) and their gradients.
     pub fn training_memory_bytes(&self, batch: usize, height: usize, width: usize) -> u128 {
+        let product = |factors: &[u128]| factors.iter().fold(1u128, |a, &f| a.saturating_mul(f));
+        let batch = batch as u128;
         let mut cin = 3u128;
         let mut params = 0u128;
-        let mut activations = 3 * (batch * height * width) as u128;
+        let mut activations = product(&[3, batch, height as u128, width as u128]);
         let (mut h, mut w) = (height as u128, width as u128);
         for &c in &self.channels {
             let c = c as u128;
             (h, w) = (h.div_ceil(2), w.div_ceil(2));
             for b in 0..self.blocks_per_stage {
                 let i = if b == 0 { cin } else { c };
-                params = params.saturating_add(9 * i * c + 2 * c);
-                activations = activations.saturating_add(6 * batch as u128 * c * h * w);
+                params = params
+                    .saturating_add(product(&[9, i, c]))
+                    .saturating_add(product(&[2, c]));
+                activations = activations.saturating_add(product(&[6, batch, c, h, w]));
             }
             cin = c;
         }

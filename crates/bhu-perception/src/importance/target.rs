@@ -125,7 +125,7 @@ pub fn fill_convex(hull: &[(f64, f64)], width: usize, height: usize, mask: &mut 
     for r in r0 as usize..=r1 as usize {
         let v = r as f64;
         // The row's chord: the u range where the line v = r meets the polygon.
-        let Some((u_lo, u_hi)) = convex_chord(hull, v, EDGE_EPS, EDGE_EPS) else {
+        let Some((u_lo, u_hi)) = convex_chord(hull, v, EDGE_EPS, EDGE_EPS.next_up()) else {
             continue;
         };
         let c0 = (u_lo - EDGE_EPS).ceil().max(0.0);

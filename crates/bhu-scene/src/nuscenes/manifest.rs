@@ -40,6 +40,26 @@ pub fn sha256_hex(bytes: &[u8]) -> String {
         .collect()
 }
 
+/// SHA-256 of a file, read in 1 MiB pieces.
+fn sha256_of_file(path: &Path) -> std::io::Result<String> {
+    use std::io::Read;
+    let mut file = std::fs::File::open(path)?;
+    let mut hasher = Sha256::new();
+    let mut buf = vec![0u8; 1 << 20];
+    loop {
+        let n = file.read(&mut buf)?;
+        if n == 0 {
+            break;
+        }
+        hasher.update(&buf[..n]);
+    }
+    Ok(hasher
+        .finalize()
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect())
+}
+
 /// Size and hash of one file.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct FileEntry {
@@ -126,6 +146,15 @@ pub fn verify(
              from different writes"
         )));
     }
+    if let Some(name) = manifest
+        .files
+        .keys()
+        .find(|n| !super::writer::is_safe_relative_path(n))
+    {
+        return Err(bad(format!(
+            "{name:?} is not a relative path inside the dataset"
+        )));
+    }
     let total = manifest.files.len();
     let done = std::sync::atomic::AtomicUsize::new(0);
     let entries: Vec<(&String, &FileEntry)> = manifest.files.iter().collect();
@@ -133,19 +162,22 @@ pub fn verify(
         .par_iter()
         .map(|(name, want)| {
             let p = root.join(name);
-            let got = match std::fs::read(&p) {
-                Ok(bytes) => FileEntry::of(&bytes),
+            // The size first (no read of a file that cannot match), then the hash, streamed.
+            let bytes = match std::fs::metadata(&p) {
+                Ok(m) if m.is_file() => m.len(),
+                Ok(_) => return Err(format!("{name} is not a file")),
                 Err(e) => return Err(format!("{name}: {e}")),
             };
-            let n = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
-            progress(n, total);
-            if got.bytes != want.bytes {
+            if bytes != want.bytes {
                 return Err(format!(
-                    "{name} has {} bytes, the manifest says {}",
-                    got.bytes, want.bytes
+                    "{name} has {bytes} bytes, the manifest says {}",
+                    want.bytes
                 ));
             }
-            if got.sha256 != want.sha256 {
+            let sha256 = sha256_of_file(&p).map_err(|e| format!("{name}: {e}"))?;
+            let n = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+            progress(n, total);
+            if sha256 != want.sha256 {
                 return Err(format!(
                     "{name} does not match its SHA-256 in the manifest (the file was replaced \
                      after the dataset was written, e.g. by a second writer)"

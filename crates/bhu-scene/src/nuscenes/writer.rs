@@ -494,7 +494,13 @@ impl NuScenesWriter {
         write_atomic(&self.root.join(super::SPLITS_FILE), &s)?;
         self.files
             .insert(super::SPLITS_FILE.to_string(), FileEntry::of(&s));
-        if self.check_images {
+        if !self.check_images {
+            // Unchecked files get no manifest, and an earlier one would now be wrong.
+            let stale = dir.join(MANIFEST_FILE);
+            if stale.is_file() {
+                std::fs::remove_file(&stale).map_err(|e| DatasetError::io(&stale, e))?;
+            }
+        } else {
             // Last: a dataset whose manifest exists was written to the end.
             let manifest = Manifest {
                 format: MANIFEST_FORMAT.to_string(),
@@ -690,7 +696,8 @@ fn is_safe_name(s: &str) -> bool {
             .all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'))
 }
 
-fn is_safe_relative_path(s: &str) -> bool {
+/// A relative path inside the dataset: no leading `/`, no `\`, no empty, `.` or `..` part.
+pub(crate) fn is_safe_relative_path(s: &str) -> bool {
     !s.is_empty()
         && !s.starts_with('/')
         && !s.contains('\\')
