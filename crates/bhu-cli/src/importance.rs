@@ -311,6 +311,27 @@ fn network_maps(net: &ImportanceNet, frames: &[Frame]) -> Result<Vec<Vec<f64>>> 
     Ok(out)
 }
 
+/// Loads `refs` a batch at a time and calls `each` with every reference, its frame and φ_RGB's
+/// map of it, in order.
+fn for_each_map(
+    ds: &Dataset,
+    net: &ImportanceNet,
+    refs: &[FrameRef],
+    mut each: impl FnMut(&FrameRef, &Frame, Vec<f64>) -> Result<()>,
+) -> Result<()> {
+    for chunk in refs.chunks(8) {
+        let loaded = chunk
+            .iter()
+            .map(|f| load_frame(ds, f))
+            .collect::<Result<Vec<_>, _>>()?;
+        let maps = network_maps(net, &loaded)?;
+        for ((f, fr), map) in chunk.iter().zip(&loaded).zip(maps) {
+            each(f, fr, map)?;
+        }
+    }
+    Ok(())
+}
+
 fn run_export(a: &ExportArgs) -> Result<()> {
     let split: Split = a.split.parse()?;
     let net = load_net(&a.checkpoint)?;
@@ -326,29 +347,23 @@ fn run_export(a: &ExportArgs) -> Result<()> {
     ensure_dir(&a.out)?;
     let (h, w) = (IMAGE_HEIGHT, IMAGE_WIDTH);
     let bar = progress(refs.len() as u64, "export");
-    for chunk in refs.chunks(8) {
-        let loaded = chunk
-            .iter()
-            .map(|f| load_frame(&ds, f))
-            .collect::<Result<Vec<_>, _>>()?;
-        let maps = network_maps(&net, &loaded)?;
-        for ((f, fr), map) in chunk.iter().zip(&loaded).zip(maps) {
-            let arr = bhu_npy::NpyArray::new(vec![h, w], bhu_npy::NpyData::F64(map))?;
-            bhu_npy::write_file(a.out.join(format!("{}.npy", f.sample_data_token)), &arr)?;
-            let mut hwc = vec![0u8; 3 * h * w];
-            for c in 0..3 {
-                for p in 0..h * w {
-                    hwc[3 * p + c] = fr.image_chw[c * h * w + p];
-                }
+    for_each_map(&ds, &net, &refs, |f, fr, map| {
+        let arr = bhu_npy::NpyArray::new(vec![h, w], bhu_npy::NpyData::F64(map))?;
+        bhu_npy::write_file(a.out.join(format!("{}.npy", f.sample_data_token)), &arr)?;
+        let mut hwc = vec![0u8; 3 * h * w];
+        for c in 0..3 {
+            for p in 0..h * w {
+                hwc[3 * p + c] = fr.image_chw[c * h * w + p];
             }
-            let img = image::RgbImage::from_raw(w as u32, h as u32, hwc)
-                .ok_or_else(|| anyhow!("image buffer size"))?;
-            let png = a.out.join(format!("{}.png", f.sample_data_token));
-            img.save(&png)
-                .with_context(|| format!("writing {}", png.display()))?;
-            bar.inc(1);
         }
-    }
+        let img = image::RgbImage::from_raw(w as u32, h as u32, hwc)
+            .ok_or_else(|| anyhow!("image buffer size"))?;
+        let png = a.out.join(format!("{}.png", f.sample_data_token));
+        img.save(&png)
+            .with_context(|| format!("writing {}", png.display()))?;
+        bar.inc(1);
+        Ok(())
+    })?;
     bar.finish_and_clear();
     eprintln!(
         "wrote {} maps (+ their 224×480 images) to {}",
@@ -376,29 +391,23 @@ fn run_eval(a: &EvalArgs) -> Result<()> {
     let mut stats = vec![vec![vec![SelectionStats::default(); kappas.len()]; scores.len()]; 2];
     let recon = ReconParams::default();
     let bar = progress(refs.len() as u64, "eval");
-    for chunk in refs.chunks(8) {
-        let loaded = chunk
-            .iter()
-            .map(|f| load_frame(&ds, f))
-            .collect::<Result<Vec<_>, _>>()?;
-        let maps = network_maps(&net, &loaded)?;
-        for (fr, map) in loaded.iter().zip(maps) {
-            let image = image_from_chw(&fr.image_chw, h, w)?;
-            let pair = [
-                ImportanceMap::new(h, w, map)?,
-                ImportanceMap::gradient(&image),
-            ];
-            for (si, m) in pair.iter().enumerate() {
-                for (ki, (_, score)) in scores.iter().enumerate() {
-                    for (ci, &kappa) in kappas.iter().enumerate() {
-                        let s = selection_stats(&image, m, &fr.mask, kappa, *score, &recon)?;
-                        stats[si][ki][ci].add(&s);
-                    }
+    for_each_map(&ds, &net, &refs, |_, fr, map| {
+        let image = image_from_chw(&fr.image_chw, h, w)?;
+        let pair = [
+            ImportanceMap::new(h, w, map)?,
+            ImportanceMap::gradient(&image),
+        ];
+        for (si, m) in pair.iter().enumerate() {
+            for (ki, (_, score)) in scores.iter().enumerate() {
+                for (ci, &kappa) in kappas.iter().enumerate() {
+                    let s = selection_stats(&image, m, &fr.mask, kappa, *score, &recon)?;
+                    stats[si][ki][ci].add(&s);
                 }
             }
-            bar.inc(1);
         }
-    }
+        bar.inc(1);
+        Ok(())
+    })?;
     bar.finish_and_clear();
     let finite = |v: f64| if v.is_finite() { json!(v) } else { json!(null) };
     let mut rows = Vec::new();

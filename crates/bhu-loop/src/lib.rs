@@ -26,13 +26,8 @@ pub enum LoopError {
     #[error("{0}")]
     Invalid(String),
     /// A file could not be read or written.
-    #[error("{path}: {message}")]
-    Io {
-        /// The file.
-        path: String,
-        /// What went wrong.
-        message: String,
-    },
+    #[error(transparent)]
+    Io(#[from] bhu_npy::FileError),
     /// The optimizer refused.
     #[error(transparent)]
     Opt(#[from] bhu_opt::OptError),
@@ -42,10 +37,7 @@ pub enum LoopError {
 }
 
 pub(crate) fn io_err(path: &std::path::Path, e: impl std::fmt::Display) -> LoopError {
-    LoopError::Io {
-        path: path.display().to_string(),
-        message: e.to_string(),
-    }
+    bhu_npy::FileError::new(path, e).into()
 }
 
 pub(crate) fn inv(e: impl std::fmt::Display) -> LoopError {

@@ -28,6 +28,27 @@ pub enum NpyError {
     },
 }
 
+/// A file that could not be read or written: its path and what went wrong. The crates whose
+/// errors name files (training, the optimizer, the loop) share it.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{path}: {message}")]
+pub struct FileError {
+    /// The file.
+    pub path: String,
+    /// What went wrong.
+    pub message: String,
+}
+
+impl FileError {
+    /// The error of `path`, with `e`'s message.
+    pub fn new(path: &Path, e: impl std::fmt::Display) -> Self {
+        FileError {
+            path: path.display().to_string(),
+            message: e.to_string(),
+        }
+    }
+}
+
 /// The element data of an array, in C order.
 #[derive(Clone, Debug, PartialEq)]
 pub enum NpyData {

@@ -509,6 +509,19 @@ fn adamw() -> ModuleOptimizer {
         .init()
 }
 
+/// One optimiser step of `module` down the gradient of the scalar `loss`; returns the loss value.
+fn descend<M: Module>(
+    opt: &mut ModuleOptimizer,
+    learning_rate: f64,
+    module: &mut M,
+    loss: Tensor<1>,
+) -> f64 {
+    let value = loss.clone().into_scalar::<f32>() as f64;
+    let grads = GradientsParams::from_grads(loss.backward(), &*module);
+    *module = opt.step(learning_rate, module.clone(), grads);
+    value
+}
+
 impl Agent {
     /// Fresh seeded networks for an environment.
     pub fn new(config: &AgentConfig, env: &Environment, device: &Device) -> Result<Self, OptError> {
@@ -1162,10 +1175,7 @@ fn denoiser_step(
     let diff = (hat - tensor2(w0s, b, dim, dev)) * mask;
     let denom = masks.iter().sum::<f32>().max(1.0);
     let loss = diff.clone().mul(diff).sum().div_scalar(denom);
-    let value = loss.clone().into_scalar::<f32>() as f64;
-    let grads = GradientsParams::from_grads(loss.backward(), &agent.denoiser);
-    agent.denoiser = opt.step(ac.denoiser_learning_rate, agent.denoiser.clone(), grads);
-    value
+    descend(opt, ac.denoiser_learning_rate, &mut agent.denoiser, loss)
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -1195,8 +1205,7 @@ fn critic_step(
     let pred = agent.critic.forward(c.clone(), tensor2(ws, b, dim, &dev));
     let err = pred - tensor2(ys, b, 1, &dev);
     let c_loss = err.clone().mul(err).mean();
-    let grads = GradientsParams::from_grads(c_loss.backward(), &agent.critic);
-    agent.critic = c_opt.step(ac.denoiser_learning_rate, agent.critic.clone(), grads);
+    descend(c_opt, ac.denoiser_learning_rate, &mut agent.critic, c_loss);
     // Actor: maximise C(c, w̄₀) through the DDIM chain, ‖w̄_u‖ kept near √P·1 per selected UAV.
     let noise: Vec<f32> = (0..b * dim)
         .map(|_| {
@@ -1217,10 +1226,7 @@ fn critic_step(
     let dev1 = norms - 1.0;
     let penalty = dev1.clone().mul(dev1).mean().mul_scalar(0.1);
     let loss = penalty - value;
-    let out = loss.clone().into_scalar::<f32>() as f64;
-    let grads = GradientsParams::from_grads(loss.backward(), &agent.denoiser);
-    agent.denoiser = d_opt.step(ac.denoiser_learning_rate, agent.denoiser.clone(), grads);
-    out
+    descend(d_opt, ac.denoiser_learning_rate, &mut agent.denoiser, loss)
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -1277,8 +1283,5 @@ fn q_step(
     let chosen = q.gather(1, idx);
     let err = chosen - tensor2(ys, b, 1, &dev);
     let loss = err.clone().mul(err).mean().mul_scalar(0.5);
-    let value = loss.clone().into_scalar::<f32>() as f64;
-    let grads = GradientsParams::from_grads(loss.backward(), &agent.q);
-    agent.q = opt.step(ac.q_learning_rate, agent.q.clone(), grads);
-    value
+    descend(opt, ac.q_learning_rate, &mut agent.q, loss)
 }

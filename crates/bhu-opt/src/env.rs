@@ -32,7 +32,7 @@ use bhu_link::search::{exhaustive_search_many, Objective, SearchProblem};
 use bhu_link::C64;
 use serde::{Deserialize, Serialize};
 
-use crate::action::ActionSpace;
+use crate::action::{Action, ActionSpace};
 use crate::reward::{paper_bits, DataSize, RewardConfig};
 use crate::utility::UtilityTable;
 use crate::OptError;
@@ -345,14 +345,28 @@ impl Environment {
 
     /// D_u of the selected UAVs of an action on a frame.
     pub fn action_bits(&self, frame: usize, action: usize) -> Result<Vec<f64>, OptError> {
+        Ok(self.action_on_frame(frame, action)?.2)
+    }
+
+    /// The action, the frame and the selected UAVs' D_u; an index out of range is an error.
+    fn action_on_frame(
+        &self,
+        frame: usize,
+        action: usize,
+    ) -> Result<(Action, &FrameTable, Vec<f64>), OptError> {
         let a = self.space.action(action)?;
+        let f = self
+            .frames
+            .get(frame)
+            .ok_or_else(|| OptError::Invalid(format!("frame {frame} out of range")))?;
         let k = self.space.kappas.len();
-        let f = &self.frames[frame];
-        Ok(a.uavs
+        let bits = a
+            .uavs
             .iter()
             .zip(&a.levels)
             .map(|(&u, &l)| f.bits[u * k + l])
-            .collect())
+            .collect();
+        Ok((a, f, bits))
     }
 
     /// A max-latency scorer of codeword candidates for an action on a frame (its CSI, the
@@ -362,12 +376,7 @@ impl Environment {
         frame: usize,
         action: usize,
     ) -> Result<LatencyScorer<'_>, OptError> {
-        let a = self.space.action(action)?;
-        let f = self
-            .frames
-            .get(frame)
-            .ok_or_else(|| OptError::Invalid(format!("frame {frame} out of range")))?;
-        let bits = self.action_bits(frame, action)?;
+        let (a, f, bits) = self.action_on_frame(frame, action)?;
         Ok(LatencyScorer::new(
             &f.channel,
             &self.codebook,
@@ -385,12 +394,7 @@ impl Environment {
         action: usize,
         codewords: &[usize],
     ) -> Result<StepOutcome, OptError> {
-        let a = self.space.action(action)?;
-        let f = self
-            .frames
-            .get(frame)
-            .ok_or_else(|| OptError::Invalid(format!("frame {frame} out of range")))?;
-        let bits = self.action_bits(frame, action)?;
+        let (a, f, bits) = self.action_on_frame(frame, action)?;
         let link = evaluate_precoders(
             &f.channel,
             &self.codebook,
@@ -411,8 +415,7 @@ impl Environment {
 
     /// The reward of an action with its exact-search label, from the cached rates.
     pub fn label_reward(&self, frame: usize, action: usize) -> Result<f64, OptError> {
-        let f = &self.frames[frame];
-        let bits = self.action_bits(frame, action)?;
+        let (_, f, bits) = self.action_on_frame(frame, action)?;
         let l = crate::reward::max_latency_s(&bits, &f.labels[action].rates, self.bandwidth_hz);
         let (iou, pq) = self.utility.utility(f.sequence, action);
         Ok(self.config.reward.reward(iou, pq, l))

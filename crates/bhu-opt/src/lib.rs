@@ -32,13 +32,8 @@ pub enum OptError {
     #[error("{0}")]
     Invalid(String),
     /// A file could not be read or written.
-    #[error("{path}: {message}")]
-    Io {
-        /// The file.
-        path: String,
-        /// What went wrong.
-        message: String,
-    },
+    #[error(transparent)]
+    Io(#[from] bhu_npy::FileError),
     /// The link layer refused.
     #[error(transparent)]
     Link(#[from] bhu_link::LinkError),
@@ -48,8 +43,5 @@ pub enum OptError {
 }
 
 pub(crate) fn io_err(path: &std::path::Path, e: impl std::fmt::Display) -> OptError {
-    OptError::Io {
-        path: path.display().to_string(),
-        message: e.to_string(),
-    }
+    bhu_npy::FileError::new(path, e).into()
 }

@@ -78,6 +78,20 @@ pub struct ActionEntry {
     pub kappas: Vec<f64>,
 }
 
+impl ActionEntry {
+    /// The index entries of every action of `space`, in action order.
+    pub fn all(space: &ActionSpace) -> Vec<ActionEntry> {
+        space
+            .actions()
+            .iter()
+            .map(|a| ActionEntry {
+                uavs: a.uavs.clone(),
+                kappas: space.kappas_of(a),
+            })
+            .collect()
+    }
+}
+
 /// A utility table in memory.
 #[derive(Clone, Debug, PartialEq)]
 pub struct UtilityTable {

@@ -15,48 +15,60 @@ pub enum Count {
 
 /// Number of parameters of `module`, without BatchNorm running statistics.
 pub fn parameter_count<M: Module>(module: &M, how: Count) -> usize {
-    struct Visitor {
-        path: Vec<String>,
-        how: Count,
-        n: usize,
-    }
-    impl ModuleVisitor for Visitor {
-        fn enter_module(&mut self, name: &str, _container: &str) {
-            self.path.push(name.to_string());
+    let mut n = 0;
+    for_each_float(module, |path, param| {
+        let running = matches!(
+            path.last().map(String::as_str),
+            Some("running_mean" | "running_var")
+        );
+        if !running {
+            n += match how {
+                Count::Shapes => param.declared_elements(),
+                Count::Materialised => param.materialised_elements(),
+            };
         }
-        fn exit_module(&mut self, _name: &str, _container: &str) {
-            self.path.pop();
-        }
-        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
-            let running = matches!(
-                self.path.last().map(String::as_str),
-                Some("running_mean" | "running_var")
-            );
-            if !running {
-                self.n += match self.how {
-                    Count::Shapes => param.lazy_shape().num_elements(),
-                    Count::Materialised => param.val().shape().num_elements(),
-                };
-            }
-        }
-    }
-    let mut v = Visitor {
-        path: Vec::new(),
-        how,
-        n: 0,
-    };
-    module.visit(&mut v);
-    v.n
+    });
+    n
 }
 
 /// The path (`backbone.layers.0.…`) of the first float tensor of `module` holding a NaN or an
 /// infinity, BatchNorm running statistics included; `None` when every value is finite.
 pub fn first_non_finite<M: Module>(module: &M) -> Option<String> {
-    struct Visitor {
-        path: Vec<String>,
-        found: Option<String>,
+    let mut found = None;
+    for_each_float(module, |path, param| {
+        if found.is_none() && !param.all_finite() {
+            found = Some(path.join("."));
+        }
+    });
+    found
+}
+
+/// A float parameter of any rank, as the visits above read it.
+trait FloatParam {
+    fn declared_elements(&self) -> usize;
+    fn materialised_elements(&self) -> usize;
+    fn all_finite(&self) -> bool;
+}
+
+impl<const D: usize> FloatParam for Param<Tensor<D>> {
+    fn declared_elements(&self) -> usize {
+        self.lazy_shape().num_elements()
     }
-    impl ModuleVisitor for Visitor {
+    fn materialised_elements(&self) -> usize {
+        self.val().shape().num_elements()
+    }
+    fn all_finite(&self) -> bool {
+        self.val().is_finite().all().into_scalar::<bool>()
+    }
+}
+
+/// Calls `f` with the path (module names from the root) of every float parameter of `module`.
+fn for_each_float<M: Module>(module: &M, f: impl FnMut(&[String], &dyn FloatParam)) {
+    struct Visitor<F> {
+        path: Vec<String>,
+        f: F,
+    }
+    impl<F: FnMut(&[String], &dyn FloatParam)> ModuleVisitor for Visitor<F> {
         fn enter_module(&mut self, name: &str, _container: &str) {
             self.path.push(name.to_string());
         }
@@ -64,15 +76,11 @@ pub fn first_non_finite<M: Module>(module: &M) -> Option<String> {
             self.path.pop();
         }
         fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
-            if self.found.is_none() && !param.val().is_finite().all().into_scalar::<bool>() {
-                self.found = Some(self.path.join("."));
-            }
+            (self.f)(&self.path, param);
         }
     }
-    let mut v = Visitor {
+    module.visit(&mut Visitor {
         path: Vec::new(),
-        found: None,
-    };
-    module.visit(&mut v);
-    v.found
+        f,
+    });
 }

@@ -34,21 +34,13 @@ pub enum TrainError {
     /// Anything wrong with the inputs, named.
     #[error("{0}")]
     Invalid(String),
-    /// File system.
-    #[error("{path}: {message}")]
-    Io {
-        /// The path.
-        path: String,
-        /// What failed.
-        message: String,
-    },
+    /// A file could not be read or written.
+    #[error(transparent)]
+    Io(#[from] bhu_npy::FileError),
 }
 
 fn io_err(path: &Path, e: impl std::fmt::Display) -> TrainError {
-    TrainError::Io {
-        path: path.display().to_string(),
-        message: e.to_string(),
-    }
+    bhu_npy::FileError::new(path, e).into()
 }
 
 /// What a checkpoint records besides the weights and the optimiser state.

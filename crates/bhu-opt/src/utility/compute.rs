@@ -82,14 +82,7 @@ pub fn job_sequences(job: &UtilityJob) -> Result<Vec<Sequence>, OptError> {
 /// The index of the job's table.
 pub fn job_index(job: &UtilityJob, seqs: &[Sequence]) -> Result<UtilityIndex, OptError> {
     let space = ActionSpace::new(job.cameras.len(), job.kappas.clone())?;
-    let actions = space
-        .actions()
-        .iter()
-        .map(|a| ActionEntry {
-            uavs: a.uavs.clone(),
-            kappas: space.kappas_of(a),
-        })
-        .collect();
+    let actions = ActionEntry::all(&space);
     let (width, height) = first_image_size(job.dataset)?;
     Ok(UtilityIndex {
         version: 1,

@@ -14,14 +14,7 @@ pub fn synthetic_table(
     best: usize,
 ) -> UtilityTable {
     let space = ActionSpace::new(uavs, kappas).expect("a valid action space");
-    let actions: Vec<ActionEntry> = space
-        .actions()
-        .iter()
-        .map(|a| ActionEntry {
-            uavs: a.uavs.clone(),
-            kappas: space.kappas_of(a),
-        })
-        .collect();
+    let actions = ActionEntry::all(&space);
     let sequences: Vec<SequenceInfo> = (0..scenes)
         .flat_map(|s| {
             (0..per_scene).map(move |i| SequenceInfo {
