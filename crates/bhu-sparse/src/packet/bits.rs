@@ -58,7 +58,7 @@ impl<'a> BitWriter<'a> {
     }
 
     /// Appends q one-bits and a zero bit.
-    #[inline]
+    #[cfg(test)]
     pub(super) fn put_unary(&mut self, mut q: u64) {
         while q >= 32 {
             self.put(0xFFFF_FFFF, 32);

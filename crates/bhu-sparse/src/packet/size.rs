@@ -60,6 +60,35 @@ pub(super) fn gap_stats(indices: &[u32]) -> GapStats<'_> {
     }
 }
 
+/// [`gap_stats`] of a strictly increasing index set below 2^28, whose gaps sum to less than 2^28
+/// (so u32 sums are exact): the same numbers from one branch-free pass over u32 lanes.
+#[inline(always)]
+pub(super) fn gap_stats_increasing(indices: &[u32]) -> GapStats<'_> {
+    let Some(&first) = indices.first() else {
+        return gap_stats(indices);
+    };
+    // Gaps at or above 2^7, 2^14, 2^21, 2^28 (each adds a LEB128 byte), and Σ (g >> k).
+    let mut longer = [0u32; 4];
+    let mut sums = [0u32; FUSED_K];
+    let mut add = |g: u32| {
+        for (j, c) in longer.iter_mut().enumerate() {
+            *c = c.wrapping_add((g >= 1 << (7 * (j + 1))) as u32);
+        }
+        for (k, s) in sums.iter_mut().enumerate() {
+            *s = s.wrapping_add(g >> k);
+        }
+    };
+    add(first);
+    for (&a, &b) in indices.iter().zip(&indices[1..]) {
+        add(b.wrapping_sub(a).wrapping_sub(1));
+    }
+    GapStats {
+        indices,
+        varint_bytes: indices.len() as u64 + longer.iter().map(|&c| c as u64).sum::<u64>(),
+        low_sums: sums.map(|s| s as u64),
+    }
+}
+
 impl GapStats<'_> {
     /// Σ (g_i >> k): from the statistics pass for small k, else one branch-free pass.
     fn shifted_sum(&self, k: u8) -> u64 {
