@@ -2,8 +2,9 @@
 //!
 //! - `mmse_sinr`: closed-form MMSE SINR of one 8×4 H_eff, and a batch of 1000;
 //! - `channel_frame`: one TR 38.901 UMa-AV frame of the default [`LinkConfig`] (4 UAVs × 72
-//!   subcarriers × 14 symbols, 8×4), and the synthesis step [`path::frequency_response`] alone for
-//!   one UAV's rays;
+//!   subcarriers × 14 symbols, 8×4), its two steps apart: the draw of the 4 UAVs' rays
+//!   ([`ChannelSimulator::link_rays`], one thread) and the synthesis [`path::frequency_response`]
+//!   for one UAV's rays;
 //! - `joint_search`: exact joint search, 32 codewords (4-port Type-I) × 72 subcarriers × 1 symbol,
 //!   rx 8, sum rate, for 4 and 3 UAVs.
 //!
@@ -107,6 +108,13 @@ fn bench_channel_frame(c: &mut Criterion) {
     g.throughput(Throughput::Elements(1));
     g.bench_function("frame_4uav_72x14_8x4", |b| {
         b.iter(|| sim.frame(black_box(0)).unwrap())
+    });
+    g.bench_function("draw_4uav", |b| {
+        b.iter(|| {
+            for u in 0..config.uav_positions_m.len() {
+                black_box(sim.link_rays(black_box(0), u).unwrap());
+            }
+        })
     });
     g.bench_function(
         format!("frequency_response_{}rays_72x14_8x4", rays.len()),

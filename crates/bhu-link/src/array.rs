@@ -45,7 +45,7 @@ impl Polarization {
     }
 
     /// Slant angle ζ of polarisation `p`, radians.
-    fn slant_rad(&self, p: usize) -> f64 {
+    pub(crate) fn slant_rad(&self, p: usize) -> f64 {
         match self {
             Polarization::Single => 0.0,
             Polarization::DualSlant45 => {

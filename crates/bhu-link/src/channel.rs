@@ -17,7 +17,7 @@ use crate::array::UpaConfig;
 use crate::geometry::{norm, sub, Direction, Orientation, Vec3};
 use crate::mimo::UplinkChannel;
 use crate::parametric::ParametricChannel;
-use crate::path::{frequency_response, subcarrier_offsets_hz, symbol_times_s, LinkEnds, Ray};
+use crate::path::{frequency_response_into, subcarrier_offsets_hz, symbol_times_s, LinkEnds, Ray};
 use crate::rng::stream;
 use crate::tr38901::{self, AerialFastFading, ClusterOptions, LargeScale, LinkGeometry, Scenario};
 use crate::{LinkError, C64};
@@ -352,6 +352,34 @@ impl LinkConfig {
     }
 }
 
+/// Index of the first entry of `block` with a non-finite part (the check of `UplinkChannel::new`).
+/// Each chunk is first tested branch-free, in a form that vectorises over the interleaved parts:
+/// x·0 is ±0 for a finite x and NaN otherwise, and a sum of such terms is NaN iff one of them is.
+fn first_non_finite(block: &[C64]) -> Option<usize> {
+    const CHUNK: usize = 256;
+    let poisoned = |chunk: &[C64]| {
+        let mut acc = [0.0f64; 8];
+        let mut quads = chunk.chunks_exact(4);
+        for q in &mut quads {
+            for (l, z) in q.iter().enumerate() {
+                acc[2 * l] += z.re * 0.0;
+                acc[2 * l + 1] += z.im * 0.0;
+            }
+        }
+        let tail = quads
+            .remainder()
+            .iter()
+            .any(|z| !(z.re.is_finite() && z.im.is_finite()));
+        tail || acc.iter().any(|a| a.is_nan())
+    };
+    let chunk = block.chunks(CHUNK).position(poisoned)?;
+    let start = chunk * CHUNK;
+    block[start..]
+        .iter()
+        .position(|z| !(z.re.is_finite() && z.im.is_finite()))
+        .map(|i| start + i)
+}
+
 /// One frame of the multi-UAV uplink.
 #[derive(Clone, Debug)]
 pub struct Frame {
@@ -458,10 +486,14 @@ impl ChannelSimulator {
         let offsets = subcarrier_offsets_hz(c.subcarriers, c.subcarrier_spacing_hz);
         let times = symbol_times_s(c.symbols, c.subcarrier_spacing_hz);
         let amp = c.power_per_re_w().sqrt();
-        type UavFrame = Result<(Vec<C64>, LargeScale, Vec3), LinkError>;
-        let per_uav: Vec<UavFrame> = (0..c.uav_positions_m.len())
-            .into_par_iter()
-            .map(|u| {
+        // Every UAV writes its √p·H straight into its block of the frame.
+        let per_uav = c.subcarriers * c.symbols * c.bs_array.ports() * c.uav_array.ports();
+        let mut data = vec![C64::new(0.0, 0.0); per_uav * c.uav_positions_m.len()];
+        type UavState = Result<(LargeScale, Vec3, Option<usize>), LinkError>;
+        let states: Vec<UavState> = data
+            .par_chunks_mut(per_uav)
+            .enumerate()
+            .map(|(u, block)| {
                 let path = self.drift_path(drop, u, within + 1);
                 let (x0, x1) = (path[within], path[within + 1]);
                 // Velocity of the drift between this frame and the next gives the within-frame motion.
@@ -471,42 +503,64 @@ impl ChannelSimulator {
                     .map(|t| std::array::from_fn(|i| x0[i] + v[i] * t))
                     .collect();
                 let position = std::array::from_fn(|i| c.uav_positions_m[u][i] + x0[i]);
-                let (mut h, ls) = match &c.model {
+                let ls = match &c.model {
                     ChannelModel::Parametric { .. } => {
-                        self.parametric_link(drop, u, &offsets, &times, x0)?
+                        let (h, ls) = self.parametric_link(drop, u, &offsets, &times, x0)?;
+                        if h.len() != per_uav {
+                            return Err(LinkError::Shape(format!(
+                                "UAV {u}: {} channel values, expected {per_uav}",
+                                h.len()
+                            )));
+                        }
+                        for (o, x) in block.iter_mut().zip(h) {
+                            *o = x * amp;
+                        }
+                        ls
                     }
                     _ => {
                         let (rays, ls) = self.link_rays(drop, u)?;
                         let ends = self.link_ends(u);
-                        (
-                            frequency_response(&rays, &ends, &offsets, &times, &displacement),
-                            ls,
-                        )
+                        frequency_response_into(
+                            &rays,
+                            &ends,
+                            &offsets,
+                            &times,
+                            &displacement,
+                            amp,
+                            block,
+                            true,
+                        );
+                        ls
                     }
                 };
-                h.iter_mut().for_each(|x| *x *= amp);
-                Ok((h, ls, position))
+                Ok((ls, position, first_non_finite(block)))
             })
             .collect();
-        let mut data = Vec::new();
         let mut large_scale = Vec::new();
         let mut positions_m = Vec::new();
-        for r in per_uav {
-            let (h, ls, p) = r?;
-            data.extend(h);
+        let mut non_finite = None;
+        for (u, r) in states.into_iter().enumerate() {
+            let (ls, p, bad) = r?;
             large_scale.push(ls);
             positions_m.push(p);
+            if let (None, Some(i)) = (non_finite, bad) {
+                non_finite = Some(u * per_uav + i);
+            }
         }
-        let channel = UplinkChannel::new(
-            [
-                c.uav_positions_m.len(),
-                c.subcarriers,
-                c.symbols,
-                c.bs_array.ports(),
-                c.uav_array.ports(),
-            ],
+        // The checks of `UplinkChannel::new`, done above: the shape is valid (every axis ≥ 1 and
+        // the size within MAX_FRAME_CHANNEL_BYTES, by `LinkConfig::validate`) and every entry is
+        // finite (checked per UAV, in parallel; the same error for the same first entry).
+        if let Some(i) = non_finite {
+            return Err(LinkError::NonFinite(format!("channel entry {i}")));
+        }
+        let channel = UplinkChannel {
+            uavs: c.uav_positions_m.len(),
+            subcarriers: c.subcarriers,
+            symbols: c.symbols,
+            rx: c.bs_array.ports(),
+            tx: c.uav_array.ports(),
             data,
-        )?;
+        };
         Ok(Frame {
             channel,
             large_scale,
@@ -685,6 +739,74 @@ mod tests {
             sim.frame(0).unwrap().large_scale,
             sim.frame(2).unwrap().large_scale
         );
+    }
+
+    #[test]
+    fn frame_blocks_are_each_uavs_scaled_frequency_response() {
+        let cfg = LinkConfig {
+            frames_per_drop: 4,
+            ..LinkConfig::default()
+        };
+        let sim = ChannelSimulator::new(cfg.clone(), 11).unwrap();
+        let offsets = subcarrier_offsets_hz(cfg.subcarriers, cfg.subcarrier_spacing_hz);
+        let times = symbol_times_s(cfg.symbols, cfg.subcarrier_spacing_hz);
+        let amp = cfg.power_per_re_w().sqrt();
+        for f in [0, 6] {
+            let (drop, within) = (f / 4, f % 4);
+            let frame = sim.frame(f).unwrap();
+            let n = frame.channel.data.len() / frame.channel.uavs;
+            for u in 0..cfg.uav_positions_m.len() {
+                // The frame as first written: per UAV, the synthesis, then √p.
+                let path = sim.drift_path(drop, u, within + 1);
+                let (x0, x1) = (path[within], path[within + 1]);
+                let v: Vec3 = std::array::from_fn(|i| (x1[i] - x0[i]) / cfg.frame_interval_s);
+                let displacement: Vec<Vec3> = times
+                    .iter()
+                    .map(|t| std::array::from_fn(|i| x0[i] + v[i] * t))
+                    .collect();
+                let (rays, _) = sim.link_rays(drop, u).unwrap();
+                let mut h = crate::path::frequency_response(
+                    &rays,
+                    &sim.link_ends(u),
+                    &offsets,
+                    &times,
+                    &displacement,
+                );
+                h.iter_mut().for_each(|x| *x *= amp);
+                let got = &frame.channel.data[u * n..(u + 1) * n];
+                assert!(
+                    got.iter()
+                        .zip(&h)
+                        .all(|(a, b)| a.re.to_bits() == b.re.to_bits()
+                            && a.im.to_bits() == b.im.to_bits()),
+                    "frame {f}, UAV {u}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn non_finite_channels_are_an_error() {
+        let mut block = vec![C64::new(1.0, -2.0); 1000];
+        assert_eq!(first_non_finite(&block), None);
+        block[700].im = f64::NAN;
+        block[900].re = f64::INFINITY;
+        assert_eq!(first_non_finite(&block), Some(700));
+        block[3].re = f64::NEG_INFINITY;
+        assert_eq!(first_non_finite(&block), Some(3));
+        assert_eq!(first_non_finite(&[]), None);
+        // A transmit power whose watts overflow: √p = ∞, every entry is ∞ or NaN.
+        let cfg = LinkConfig {
+            subcarriers: 4,
+            symbols: 1,
+            uav_tx_power_dbm: 4000.0,
+            ..LinkConfig::default()
+        };
+        let sim = ChannelSimulator::new(cfg, 1).unwrap();
+        match sim.frame(0) {
+            Err(LinkError::NonFinite(m)) => assert_eq!(m, "channel entry 0"),
+            other => panic!("expected a non-finite error, got {other:?}"),
+        }
     }
 
     #[test]

@@ -18,11 +18,22 @@
 //! elements in structure-of-arrays form (SIMD-friendly), and rayon splits the first one or two levels.
 //! Ties are broken towards the smallest combination index (first UAV's codeword most significant), so
 //! the answer does not depend on the thread count.
+//!
+//! For 2 ≤ n ≤ 8 the last two levels run in [`fused`]: the parts of the leaf level that do not
+//! depend on level n − 2 are cached per codeword, two leaves share each pass over the resource
+//! elements, and a leaf's logarithms are skipped when an upper bound of its rates proves it cannot
+//! become a best. Every resource element sees the same IEEE operations in the same order in every
+//! build (AVX-512, AVX2, baseline), so all builds and thread counts return the same bits, and the
+//! same bits as the walk before these changes (`search/bit_identity.rs`).
 
 use crate::codebook::Codebook;
 use crate::mimo::UplinkChannel;
 use crate::LinkError;
 use rayon::prelude::*;
+
+#[cfg(test)]
+mod bit_identity;
+mod fused;
 
 /// What the search optimises.
 #[derive(Clone, Debug, PartialEq)]
@@ -119,7 +130,9 @@ struct Tables {
 }
 
 impl Tables {
-    fn new(p: &SearchProblem) -> Self {
+    /// The tables of `p`, the inner products computed with the build `kernel` (the same bits in
+    /// every build).
+    fn new(p: &SearchProblem, kernel: Kernel) -> Self {
         let (ch, cb) = (p.channel, p.codebook);
         let (n, nc, e_true, rx) = (p.uavs.len(), cb.len(), ch.resource_elements(), ch.rx);
         let e_len = e_true.div_ceil(LANES) * LANES;
@@ -128,7 +141,8 @@ impl Tables {
             .iter()
             .map(|&pw| (pw / p.noise_var).sqrt())
             .collect();
-        // cols[j][c][e][r] split into re / im.
+        // cols[j][c][r][e] split into re / im (resource elements contiguous, so the inner products
+        // below run over them in SIMD, each element with the same operations in the same order).
         let col_len = e_len * rx;
         let mut cols_re = vec![0.0; n * nc * col_len];
         let mut cols_im = vec![0.0; n * nc * col_len];
@@ -143,8 +157,8 @@ impl Tables {
                     let h = ch.matrix(p.uavs[j], e);
                     for r in 0..rx {
                         let v: crate::C64 = (0..ch.tx).map(|t| h[r * ch.tx + t] * w[t]).sum();
-                        re_out[e * rx + r] = v.re * scale[j];
-                        im_out[e * rx + r] = v.im * scale[j];
+                        re_out[r * e_len + e] = v.re * scale[j];
+                        im_out[r * e_len + e] = v.im * scale[j];
                     }
                 }
             });
@@ -153,10 +167,10 @@ impl Tables {
         for j in 0..n {
             for c in 0..nc {
                 for e in 0..e_len {
-                    let o = col(j, c) + e * rx;
+                    let o = col(j, c) + e;
                     // Padding columns are zero, so their diagonal is exactly 1.
                     let s: f64 = (0..rx)
-                        .map(|r| cols_re[o + r].powi(2) + cols_im[o + r].powi(2))
+                        .map(|r| cols_re[o + r * e_len].powi(2) + cols_im[o + r * e_len].powi(2))
                         .sum();
                     diag[(j * nc + c) * e_len + e] = 1.0 + s;
                 }
@@ -177,21 +191,10 @@ impl Tables {
                 let (pair, ci) = (row / nc, row % nc);
                 let (i, j) = pair_list[pair];
                 let a = col(i, ci);
-                for cj in 0..nc {
-                    let b = col(j, cj);
-                    for e in 0..e_len {
-                        let (mut sr, mut si) = (0.0, 0.0);
-                        for r in 0..rx {
-                            let (ar, ai) = (cols_re[a + e * rx + r], cols_im[a + e * rx + r]);
-                            let (br, bi) = (cols_re[b + e * rx + r], cols_im[b + e * rx + r]);
-                            // conj(a)·b
-                            sr += ar * br + ai * bi;
-                            si += ar * bi - ai * br;
-                        }
-                        re_out[cj * e_len + e] = sr;
-                        im_out[cj * e_len + e] = si;
-                    }
-                }
+                let a = (&cols_re[a..a + col_len], &cols_im[a..a + col_len]);
+                let b = col(j, 0);
+                let b = (&cols_re[b..b + nc * col_len], &cols_im[b..b + nc * col_len]);
+                pair_row(kernel, a, b, e_len, (re_out, im_out));
             });
         Self {
             n,
@@ -224,6 +227,89 @@ impl Tables {
             &self.pair_re[o..o + self.res],
             &self.pair_im[o..o + self.res],
         )
+    }
+}
+
+/// Defines `fn $any(args…) body` and `fn $name(kernel: Kernel, args…)`, which calls `$any`
+/// compiled for the build `kernel`: AVX-512, AVX2 + FMA or the baseline. The source is the same in
+/// every build, so the IEEE operations are too (the kernels do not use FMA intrinsics).
+macro_rules! kernel_dispatch {
+    (
+        $(#[$doc:meta])*
+        fn $name:ident => $any:ident($($arg:ident: $ty:ty),* $(,)?) $(-> $ret:ty)? $body:block
+    ) => {
+        #[inline(always)]
+        #[allow(clippy::too_many_arguments)]
+        fn $any($($arg: $ty),*) $(-> $ret)? $body
+
+        $(#[$doc])*
+        #[allow(clippy::too_many_arguments)]
+        fn $name(kernel: Kernel, $($arg: $ty),*) $(-> $ret)? {
+            #[cfg(target_arch = "x86_64")]
+            #[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2,fma")]
+            #[allow(clippy::too_many_arguments)]
+            unsafe fn avx512($($arg: $ty),*) $(-> $ret)? {
+                $any($($arg),*)
+            }
+            #[cfg(target_arch = "x86_64")]
+            #[target_feature(enable = "avx2,fma")]
+            #[allow(clippy::too_many_arguments)]
+            unsafe fn avx2($($arg: $ty),*) $(-> $ret)? {
+                $any($($arg),*)
+            }
+            match kernel {
+                // SAFETY: `Kernel::Avx512` and `Kernel::Avx2` come only from `Kernel::available`,
+                // which checked that the CPU has the features these functions are compiled for.
+                #[cfg(target_arch = "x86_64")]
+                Kernel::Avx512 => unsafe { avx512($($arg),*) },
+                #[cfg(target_arch = "x86_64")]
+                Kernel::Avx2 => unsafe { avx2($($arg),*) },
+                Kernel::Portable => $any($($arg),*),
+            }
+        }
+    };
+}
+
+kernel_dispatch! {
+    /// One row of the pair table: h_{i,ci}ᴴ h_{j,cj} for every cj. `a` is column (i, ci) and `b` the
+    /// columns (j, 0..N), each `[r][e]` with `e_len` elements per receive antenna; `out` is
+    /// `[cj][e]` (re, im), zero on entry. Per element: s = 0, then s += conj(a_r)·b_r for r ascending,
+    /// in every build.
+    fn pair_row => pair_row_any(
+        a: (&[f64], &[f64]),
+        b: (&[f64], &[f64]),
+        e_len: usize,
+        out: (&mut [f64], &mut [f64]),
+    ) {
+        let col_len = a.0.len();
+        for (cj, (sr, si)) in out
+            .0
+            .chunks_exact_mut(e_len)
+            .zip(out.1.chunks_exact_mut(e_len))
+            .enumerate()
+        {
+            let (b_re, b_im) = (
+                &b.0[cj * col_len..(cj + 1) * col_len],
+                &b.1[cj * col_len..(cj + 1) * col_len],
+            );
+            for (((ar, ai), br), bi) in
+                a.0.chunks_exact(e_len)
+                    .zip(a.1.chunks_exact(e_len))
+                    .zip(b_re.chunks_exact(e_len))
+                    .zip(b_im.chunks_exact(e_len))
+            {
+                for (((sr, si), (ar, ai)), (br, bi)) in sr
+                    .iter_mut()
+                    .zip(si.iter_mut())
+                    .zip(ar.iter().zip(ai))
+                    .zip(br.iter().zip(bi))
+                {
+                    // conj(a)·b
+                    *sr += ar * br + ai * bi;
+                    *si += ar * bi - ai * br;
+                }
+            }
+        }
     }
 }
 
@@ -399,92 +485,6 @@ impl State {
         for (u, r) in out.iter_mut().enumerate() {
             let o = self.at(last, u);
             *r = -log2_product(&self.s[o..o + self.e]) / res_true as f64;
-        }
-    }
-
-    /// Rates for leaf codeword `c` with the fused kernel for N = n levels: levels 0..N−1 must be set;
-    /// level N−1 is computed in registers, one block of [`LANES`] resource elements at a time.
-    #[inline(always)]
-    fn leaf_rates<const N: usize>(&mut self, t: &Tables, c: usize, out: &mut [f64]) {
-        let j = N - 1;
-        let e_len = self.e;
-        let n = self.n;
-        let at = |r: usize, i: usize, e0: usize| (r * n + i) * e_len + e0;
-        let mut prod = [[1.0f64; LANES]; N];
-        let mut exps = [[0i64; LANES]; N];
-        let mut pairs: [(&[f64], &[f64]); N] = [(&[], &[]); N];
-        for (i, p) in pairs.iter_mut().enumerate().take(j) {
-            *p = t.pair(i, j, self.choice[i], c);
-        }
-        let a_jj = t.diag(j, c);
-        for (block, e0) in (0..e_len).step_by(LANES).enumerate() {
-            let lanes = |v: &[f64], o: usize| -> [f64; LANES] {
-                let mut x = [0.0; LANES];
-                x.copy_from_slice(&v[o..o + LANES]);
-                x
-            };
-            let mut l_re = [[0.0; LANES]; N];
-            let mut l_im = [[0.0; LANES]; N];
-            for i in 0..j {
-                let (mut v_re, a_im) = (lanes(pairs[i].0, e0), lanes(pairs[i].1, e0));
-                let mut v_im = a_im.map(|x| -x);
-                for tt in 0..i {
-                    let (q_re, q_im) = (
-                        lanes(&self.q_re, at(i, tt, e0)),
-                        lanes(&self.q_im, at(i, tt, e0)),
-                    );
-                    for x in 0..LANES {
-                        v_re[x] -= l_re[tt][x] * q_re[x] - l_im[tt][x] * q_im[x];
-                        v_im[x] -= l_re[tt][x] * q_im[x] + l_im[tt][x] * q_re[x];
-                    }
-                }
-                let dinv = lanes(&self.dinv, i * e_len + e0);
-                for x in 0..LANES {
-                    l_re[i][x] = v_re[x] * dinv[x];
-                    l_im[i][x] = v_im[x] * dinv[x];
-                }
-            }
-            let mut d = lanes(a_jj, e0);
-            for tt in 0..j {
-                let d_t = lanes(&self.d, tt * e_len + e0);
-                for x in 0..LANES {
-                    d[x] -= d_t[x] * (l_re[tt][x] * l_re[tt][x] + l_im[tt][x] * l_im[tt][x]);
-                }
-            }
-            let dinv = d.map(|v| 1.0 / v.max(1.0));
-            for i in 0..j {
-                let (mut m_re, mut m_im) = (l_re[i].map(|v| -v), l_im[i].map(|v| -v));
-                for tt in i + 1..j {
-                    let (p_re, p_im) = (
-                        lanes(&self.m_re, at(tt, i, e0)),
-                        lanes(&self.m_im, at(tt, i, e0)),
-                    );
-                    for x in 0..LANES {
-                        m_re[x] -= l_re[tt][x] * p_re[x] - l_im[tt][x] * p_im[x];
-                        m_im[x] -= l_re[tt][x] * p_im[x] + l_im[tt][x] * p_re[x];
-                    }
-                }
-                let s_prev = lanes(&self.s, at(j - 1, i, e0));
-                for x in 0..LANES {
-                    let diag = s_prev[x] + (m_re[x] * m_re[x] + m_im[x] * m_im[x]) * dinv[x];
-                    prod[i][x] *= diag.max(1e-18);
-                }
-            }
-            for x in 0..LANES {
-                prod[j][x] *= dinv[x].max(1e-18);
-            }
-            // Renormalise every 16 blocks: 16 factors ≥ 1e−18 cannot underflow.
-            if block % 16 == 15 {
-                for u in 0..N {
-                    renormalise(&mut prod[u], &mut exps[u]);
-                }
-            }
-        }
-        for u in 0..N {
-            renormalise(&mut prod[u], &mut exps[u]);
-            let mantissa: f64 = prod[u].iter().product();
-            let exponent: i64 = exps[u].iter().sum();
-            out[u] = -(mantissa.log2() + exponent as f64) / t.res_true as f64;
         }
     }
 }
@@ -682,73 +682,139 @@ pub fn exhaustive_search_many(
                 "{nc}^{n} combinations exceed the limit of {max_combinations}; select fewer UAVs or raise the limit"
             ))
         })?;
-    let tables = Tables::new(p);
-    let e = tables.res;
+    let kernel = Kernel::detect();
+    let tables = Tables::new(p, kernel);
+    let best = walk(&tables, objectives, kernel);
+    Ok(finish(&tables, objectives, &best, combinations))
+}
+
+/// The search over all combinations: the first best (score, index) of each objective.
+fn walk(tables: &Tables, objectives: &[Objective], kernel: Kernel) -> Vec<Best> {
+    let (n, nc) = (tables.n, tables.codewords);
     // Split the first `split` levels across threads.
-    let split = if n >= 3 { 2 } else { 1 }.min(n);
+    let split = if (2..=8).contains(&n) {
+        fused::split_levels(n)
+    } else if n >= 3 {
+        2
+    } else {
+        1
+    }
+    .min(n);
     let tasks = nc.pow(split as u32);
     let none = vec![Best::NONE; objectives.len()];
-    let best = (0..tasks)
+    let shared = fused::Shared::new();
+    (0..tasks)
         .into_par_iter()
-        .map(|task| run_task_dispatch(&tables, objectives, n, split, task))
+        .map_init(
+            || fused::Scratch::new(tables),
+            |scratch, task| {
+                run_task_dispatch(kernel, tables, &shared, objectives, split, task, scratch)
+            },
+        )
         .reduce(
             || none.clone(),
             |a, b| a.into_iter().zip(b).map(|(x, y)| x.better(y)).collect(),
-        );
+        )
+}
+
+/// Decodes each optimum and re-evaluates its rates exactly from the tables.
+fn finish(
+    tables: &Tables,
+    objectives: &[Objective],
+    best: &[Best],
+    combinations: u64,
+) -> Vec<SearchResult> {
+    let (n, nc) = (tables.n, tables.codewords);
     best.iter()
         .zip(objectives)
         .map(|(best, objective)| {
-            // Decode and re-evaluate the optimum's rates exactly from the tables.
             let mut codewords = vec![0; n];
             let mut rest = best.index;
             for slot in codewords.iter_mut().rev() {
                 *slot = (rest % nc as u64) as usize;
                 rest /= nc as u64;
             }
-            let mut state = State::new(n, e);
+            let mut state = State::new(n, tables.res);
             for (j, &c) in codewords.iter().enumerate() {
-                state.push(&tables, j, c);
+                state.push(tables, j, c);
             }
             let mut rates = vec![0.0; n];
             state.rates(tables.res_true, &mut rates);
-            Ok(SearchResult {
+            SearchResult {
                 objective: objective.value(&rates),
                 codewords,
                 rates,
                 combinations,
-            })
+            }
         })
         .collect()
 }
 
-/// Runs one task with AVX2 + FMA code when the CPU has it (same algorithm, wider SIMD).
-fn run_task_dispatch(
-    t: &Tables,
-    objectives: &[Objective],
-    n: usize,
-    split: usize,
-    task: usize,
-) -> Vec<Best> {
+/// Which build of the walk runs. Every build performs the same IEEE operations in the same order
+/// on every resource element (no FMA contraction), so all give the same bits; they differ only in
+/// SIMD width.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Kernel {
+    /// AVX-512F/DQ/VL (8 doubles per vector).
     #[cfg(target_arch = "x86_64")]
-    {
-        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
-            // SAFETY: the CPU supports the features the function was compiled for (checked above).
-            return unsafe { run_task_avx2(t, objectives, n, split, task) };
-        }
-    }
-    run_task(t, objectives, n, split, task)
+    Avx512,
+    /// AVX2 + FMA (4 doubles per vector).
+    #[cfg(target_arch = "x86_64")]
+    Avx2,
+    /// The target's baseline instruction set.
+    Portable,
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn run_task_avx2(
-    t: &Tables,
-    objectives: &[Objective],
-    n: usize,
-    split: usize,
-    task: usize,
-) -> Vec<Best> {
-    run_task(t, objectives, n, split, task)
+impl Kernel {
+    /// Every build this CPU can run, widest first.
+    fn available() -> Vec<Kernel> {
+        let mut out = Vec::new();
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::is_x86_feature_detected!("avx512f")
+                && std::is_x86_feature_detected!("avx512dq")
+                && std::is_x86_feature_detected!("avx512vl")
+                && std::is_x86_feature_detected!("avx2")
+                && std::is_x86_feature_detected!("fma")
+            {
+                out.push(Kernel::Avx512);
+            }
+            if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+                out.push(Kernel::Avx2);
+            }
+        }
+        out.push(Kernel::Portable);
+        out
+    }
+
+    /// The widest build this CPU can run.
+    fn detect() -> Kernel {
+        Kernel::available()[0]
+    }
+}
+
+kernel_dispatch! {
+    /// Runs one task with the build `kernel` (one of [`Kernel::available`]): the fused walk for
+    /// 2 ≤ n ≤ 8, the generic level update otherwise.
+    fn run_task_dispatch => run_task_any(
+        t: &Tables,
+        shared: &fused::Shared,
+        objectives: &[Objective],
+        split: usize,
+        task: usize,
+        scratch: &mut fused::Scratch,
+    ) -> Vec<Best> {
+        match t.n {
+            2 => fused::run_task::<2>(t, shared, objectives, task, scratch),
+            3 => fused::run_task::<3>(t, shared, objectives, task, scratch),
+            4 => fused::run_task::<4>(t, shared, objectives, task, scratch),
+            5 => fused::run_task::<5>(t, shared, objectives, task, scratch),
+            6 => fused::run_task::<6>(t, shared, objectives, task, scratch),
+            7 => fused::run_task::<7>(t, shared, objectives, task, scratch),
+            8 => fused::run_task::<8>(t, shared, objectives, task, scratch),
+            _ => run_task(t, objectives, t.n, split, task),
+        }
+    }
 }
 
 /// Scores one combination under every objective, keeping the first best of each.
@@ -791,27 +857,13 @@ fn run_task(
         return best;
     }
     // Odometer over the remaining levels; after an increment only the changed levels are refactorised.
-    // The leaf level runs in the fused kernel for n ≤ 8, otherwise through `push`.
+    // (n = 1 and n > 8; 2 ≤ n ≤ 8 run in [`fused`].)
     let mut code = vec![0usize; n];
-    let fused = (2..=8).contains(&n);
-    for j in split..n - usize::from(fused) {
+    for j in split..n {
         state.push(t, j, 0);
     }
     loop {
-        if fused {
-            let c = code[n - 1];
-            match n {
-                2 => state.leaf_rates::<2>(t, c, &mut rates),
-                3 => state.leaf_rates::<3>(t, c, &mut rates),
-                4 => state.leaf_rates::<4>(t, c, &mut rates),
-                5 => state.leaf_rates::<5>(t, c, &mut rates),
-                6 => state.leaf_rates::<6>(t, c, &mut rates),
-                7 => state.leaf_rates::<7>(t, c, &mut rates),
-                _ => state.leaf_rates::<8>(t, c, &mut rates),
-            }
-        } else {
-            state.rates(t.res_true, &mut rates);
-        }
+        state.rates(t.res_true, &mut rates);
         record(&mut best, objectives, &rates, index);
         index += 1;
         let mut j = n - 1;
@@ -826,7 +878,7 @@ fn run_task(
             code[j] = 0;
             j -= 1;
         }
-        for (jj, &c) in code.iter().enumerate().take(n - usize::from(fused)).skip(j) {
+        for (jj, &c) in code.iter().enumerate().skip(j) {
             state.push(t, jj, c);
         }
     }
