@@ -43,3 +43,11 @@ pub(crate) fn io_err(path: &std::path::Path, e: impl std::fmt::Display) -> LoopE
 pub(crate) fn inv(e: impl std::fmt::Display) -> LoopError {
     LoopError::Invalid(e.to_string())
 }
+
+/// The error of a file a folder must hold that cannot be read: `folder` is not `what`.
+pub(crate) fn not_a<'a>(
+    folder: &'a std::path::Path,
+    what: &'a str,
+) -> impl FnOnce(std::io::Error) -> LoopError + 'a {
+    move |e| inv(format!("{}: not {what} ({e})", folder.display()))
+}

@@ -420,12 +420,8 @@ impl Policy {
 /// The utility table a finished `bhu opt train` run trained on (its `run.json`).
 pub fn run_table(run: &Path) -> Result<UtilityTable, LoopError> {
     let path = run.join("run.json");
-    let text = std::fs::read_to_string(&path).map_err(|e| {
-        inv(format!(
-            "{}: not a finished `bhu opt train` run ({e})",
-            path.display()
-        ))
-    })?;
+    let text = std::fs::read_to_string(&path)
+        .map_err(crate::not_a(&path, "a finished `bhu opt train` run"))?;
     let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| crate::io_err(&path, e))?;
     let dir = v["utility"]
         .as_str()

@@ -60,12 +60,7 @@ fn data_uri(path: &Path, mime: &str) -> Result<Option<String>, LoopError> {
 /// Reads a finished (or partly finished) run folder and writes its report to `html`.
 pub fn write_report(run: &Path, html: &Path) -> Result<ReportStats, LoopError> {
     let id_path = run.join("run.json");
-    let text = std::fs::read(&id_path).map_err(|e| {
-        inv(format!(
-            "{}: not a `bhu run` output folder ({e})",
-            run.display()
-        ))
-    })?;
+    let text = std::fs::read(&id_path).map_err(crate::not_a(run, "a `bhu run` output folder"))?;
     let id: RunIdentity = serde_json::from_slice(&text).map_err(|e| io_err(&id_path, e))?;
     let mut records: Vec<SceneRecord> = Vec::new();
     let dir = run.join("scenes");

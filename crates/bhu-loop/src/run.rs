@@ -83,6 +83,13 @@ pub struct LoopJob<'a> {
     pub device: Device,
 }
 
+/// `a.f += b.f` for each field `f` named, in that order: the sum of two records of counts or times.
+macro_rules! add_fields {
+    ($a:ident, $b:ident, $($f:ident),+) => {
+        $($a.$f += $b.$f;)+
+    };
+}
+
 /// One UAV in one frame.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct UavRecord {
@@ -138,13 +145,7 @@ pub struct MetricCounts {
 
 impl MetricCounts {
     fn add(&mut self, o: &MetricCounts) {
-        self.iou_tp += o.iou_tp;
-        self.iou_fp += o.iou_fp;
-        self.iou_fn += o.iou_fn;
-        self.pq_tp += o.pq_tp;
-        self.pq_fp += o.pq_fp;
-        self.pq_fn += o.pq_fn;
-        self.pq_iou_sum += o.pq_iou_sum;
+        add_fields!(self, o, iou_tp, iou_fp, iou_fn, pq_tp, pq_fp, pq_fn, pq_iou_sum);
     }
 
     /// IoU of these counts.
@@ -224,12 +225,16 @@ pub struct StageTimes {
 
 impl StageTimes {
     fn add(&mut self, o: &StageTimes) {
-        self.channel_s += o.channel_s;
-        self.onboard_s += o.onboard_s;
-        self.decision_s += o.decision_s;
-        self.link_s += o.link_s;
-        self.perception_s += o.perception_s;
-        self.metrics_s += o.metrics_s;
+        add_fields!(
+            self,
+            o,
+            channel_s,
+            onboard_s,
+            decision_s,
+            link_s,
+            perception_s,
+            metrics_s
+        );
     }
 
     /// Total.

@@ -351,28 +351,23 @@ pub fn to_npy_bytes(array: &NpyArray) -> Vec<u8> {
     match &array.data {
         NpyData::Bool(v) => out.extend(v.iter().map(|&b| b as u8)),
         NpyData::U8(v) => out.extend_from_slice(v),
-        NpyData::I32(v) => v
+        NpyData::I32(v) => put_le(&mut out, v, i32::to_le_bytes),
+        NpyData::I64(v) => put_le(&mut out, v, i64::to_le_bytes),
+        NpyData::F32(v) => put_le(&mut out, v, f32::to_le_bytes),
+        NpyData::F64(v) => put_le(&mut out, v, f64::to_le_bytes),
+        NpyData::C64(v) => v
             .iter()
-            .for_each(|x| out.extend_from_slice(&x.to_le_bytes())),
-        NpyData::I64(v) => v
+            .for_each(|c| put_le(&mut out, &[c.re, c.im], f32::to_le_bytes)),
+        NpyData::C128(v) => v
             .iter()
-            .for_each(|x| out.extend_from_slice(&x.to_le_bytes())),
-        NpyData::F32(v) => v
-            .iter()
-            .for_each(|x| out.extend_from_slice(&x.to_le_bytes())),
-        NpyData::F64(v) => v
-            .iter()
-            .for_each(|x| out.extend_from_slice(&x.to_le_bytes())),
-        NpyData::C64(v) => v.iter().for_each(|c| {
-            out.extend_from_slice(&c.re.to_le_bytes());
-            out.extend_from_slice(&c.im.to_le_bytes());
-        }),
-        NpyData::C128(v) => v.iter().for_each(|c| {
-            out.extend_from_slice(&c.re.to_le_bytes());
-            out.extend_from_slice(&c.im.to_le_bytes());
-        }),
+            .for_each(|c| put_le(&mut out, &[c.re, c.im], f64::to_le_bytes)),
     }
     out
+}
+
+/// Appends each value's little-endian bytes: the data of a `<`-descr `.npy` array.
+fn put_le<T: Copy, const N: usize>(out: &mut Vec<u8>, v: &[T], bytes: fn(T) -> [u8; N]) {
+    v.iter().for_each(|&x| out.extend_from_slice(&bytes(x)));
 }
 
 /// Reads a `.npy` file.

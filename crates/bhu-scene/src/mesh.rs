@@ -271,103 +271,89 @@ impl Mesh {
         let glass = [0.08, 0.10, 0.13];
         let dark = [0.05, 0.05, 0.05];
         let clearance = 0.28_f64.min(h * 0.2);
+        // A box `half_l` × `half_w` about local forward offset `fx`, from height z0 up to z1.
+        let slab = |fx: f64, half_l: f64, half_w: f64, z0: f64, z1: f64| {
+            (
+                at(fx, 0.0, (z0 + z1) / 2.0),
+                [half_l, half_w, (z1 - z0) / 2.0],
+            )
+        };
         // Wheels / underbody: a dark inset box.
-        self.push_box(
+        let underbody = (
             at(0.0, 0.0, clearance / 2.0 + 0.02),
             [l / 2.0 - 0.3, w / 2.0 - 0.1, clearance / 2.0],
-            yaw,
-            [dark; 5],
-            light,
-            kind,
         );
-        match class {
+        let body = match class {
             VehicleClass::Car | VehicleClass::Van => {
                 let (body_top, cabin_from, cabin_to) = if class == VehicleClass::Car {
                     (0.62 * h, -0.38, 0.18)
                 } else {
                     (0.55 * h, -0.5, 0.3)
                 };
-                self.push_box(
-                    at(0.0, 0.0, (clearance + body_top) / 2.0),
-                    [l / 2.0, w / 2.0, (body_top - clearance) / 2.0],
-                    yaw,
-                    [paint; 5],
-                    light,
-                    kind,
-                );
                 let (c0, c1) = (cabin_from * l, cabin_to * l);
                 let ch = h - body_top;
-                self.push_box(
+                let cabin = (
                     at((c0 + c1) / 2.0, 0.0, body_top + ch / 2.0),
                     [(c1 - c0) / 2.0, w / 2.0 * 0.92, ch / 2.0],
-                    yaw,
-                    [glass, glass, glass, glass, paint],
-                    light,
-                    kind,
                 );
+                [
+                    (slab(0.0, l / 2.0, w / 2.0, clearance, body_top), [paint; 5]),
+                    (cabin, [glass, glass, glass, glass, paint]),
+                ]
             }
             VehicleClass::Truck => {
                 let cab_len = 0.24 * l;
                 let cab_h = 0.8 * h;
                 let cargo = [0.85, 0.85, 0.83];
-                self.push_box(
-                    at(l / 2.0 - cab_len / 2.0, 0.0, (clearance + cab_h) / 2.0),
-                    [cab_len / 2.0, w / 2.0, (cab_h - clearance) / 2.0],
-                    yaw,
-                    [glass, paint, paint, paint, paint],
-                    light,
-                    kind,
-                );
                 let cargo_len = l - cab_len - 0.3;
-                self.push_box(
-                    at(-l / 2.0 + cargo_len / 2.0, 0.0, (clearance + h) / 2.0),
-                    [cargo_len / 2.0, w / 2.0, (h - clearance) / 2.0],
-                    yaw,
-                    [cargo; 5],
-                    light,
-                    kind,
-                );
+                [
+                    (
+                        slab(
+                            l / 2.0 - cab_len / 2.0,
+                            cab_len / 2.0,
+                            w / 2.0,
+                            clearance,
+                            cab_h,
+                        ),
+                        [glass, paint, paint, paint, paint],
+                    ),
+                    (
+                        slab(
+                            -l / 2.0 + cargo_len / 2.0,
+                            cargo_len / 2.0,
+                            w / 2.0,
+                            clearance,
+                            h,
+                        ),
+                        [cargo; 5],
+                    ),
+                ]
             }
             VehicleClass::Bus => {
-                self.push_box(
-                    at(0.0, 0.0, (clearance + h) / 2.0),
-                    [l / 2.0, w / 2.0, (h - clearance) / 2.0],
-                    yaw,
-                    [paint; 5],
-                    light,
-                    kind,
-                );
                 // Window band, slightly proud of the body.
                 let (z0, z1) = (0.45 * h, 0.8 * h);
-                self.push_box(
-                    at(0.0, 0.0, (z0 + z1) / 2.0),
-                    [l / 2.0 + 0.02, w / 2.0 + 0.02, (z1 - z0) / 2.0],
-                    yaw,
-                    [glass, glass, glass, glass, paint],
-                    light,
-                    kind,
-                );
+                [
+                    (slab(0.0, l / 2.0, w / 2.0, clearance, h), [paint; 5]),
+                    (
+                        slab(0.0, l / 2.0 + 0.02, w / 2.0 + 0.02, z0, z1),
+                        [glass, glass, glass, glass, paint],
+                    ),
+                ]
             }
             VehicleClass::Motorcycle => {
-                self.push_box(
-                    at(0.0, 0.0, (clearance + 0.9) / 2.0),
-                    [l / 2.0, w / 2.0 * 0.6, (0.9 - clearance) / 2.0],
-                    yaw,
-                    [paint; 5],
-                    light,
-                    kind,
-                );
                 // Rider.
                 let jacket = [0.15, 0.15, 0.18];
-                self.push_box(
-                    at(-0.1, 0.0, (0.9 + h) / 2.0),
-                    [0.3, w / 2.0 * 0.9, (h - 0.9) / 2.0],
-                    yaw,
-                    [jacket; 5],
-                    light,
-                    kind,
-                );
+                [
+                    (
+                        slab(0.0, l / 2.0, w / 2.0 * 0.6, clearance, 0.9),
+                        [paint; 5],
+                    ),
+                    (slab(-0.1, 0.3, w / 2.0 * 0.9, 0.9, h), [jacket; 5]),
+                ]
             }
+        };
+        for ((c, half), albedo) in std::iter::once((underbody, [dark; 5])).chain(body) {
+            self.push_box(c, half, yaw, albedo, light, kind);
         }
     }
 }

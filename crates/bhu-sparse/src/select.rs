@@ -60,37 +60,31 @@ pub fn select_top_k_into(
             scores.len()
         )));
     }
-    let n = selection_count(kappa, scores.len())?;
+    let args = SelectArgs(scores, selection_count(kappa, scores.len())?, keys, out);
     #[cfg(target_arch = "x86_64")]
     {
         if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("popcnt") {
             // SAFETY: the CPU supports AVX2 and POPCNT (checked above).
-            return unsafe { select_avx2(scores, n, keys, out) };
+            return unsafe { select_avx2(args) };
         }
     }
-    select_impl::<false>(scores, n, keys, out)
+    select_impl::<false>(args)
 }
+
+/// `scores`, n, `keys` and `out` of a selection, as one value for its portable and AVX2 builds.
+struct SelectArgs<'a>(&'a [f64], usize, &'a mut Vec<u64>, &'a mut Vec<u32>);
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,popcnt")]
-unsafe fn select_avx2(
-    scores: &[f64],
-    n: usize,
-    keys: &mut Vec<u64>,
-    out: &mut Vec<u32>,
-) -> Result<(), SparseError> {
-    select_impl::<true>(scores, n, keys, out)
+unsafe fn select_avx2(args: SelectArgs<'_>) -> Result<(), SparseError> {
+    select_impl::<true>(args)
 }
 
 /// The selection of n ≥ 1 of `scores` (1 ≤ len ≤ 2^32 − 1); `SIMD`: with the AVX2 passes (only
 /// where the CPU has AVX2).
 #[inline(always)]
-fn select_impl<const SIMD: bool>(
-    scores: &[f64],
-    n: usize,
-    keys: &mut Vec<u64>,
-    out: &mut Vec<u32>,
-) -> Result<(), SparseError> {
+fn select_impl<const SIMD: bool>(args: SelectArgs<'_>) -> Result<(), SparseError> {
+    let SelectArgs(scores, n, keys, out) = args;
     let len = scores.len();
     let (lo, hi) = if len >= SAMPLE_MIN && n < len {
         bracket(scores, n)
@@ -212,16 +206,21 @@ fn gather<const SIMD: bool>(
 mod simd {
     use std::arch::x86_64::*;
 
-    /// For each 4-bit lane mask, the u32 lane pairs of its 64-bit lanes, packed to the front.
-    static PACK64: [[u32; 8]; 16] = {
-        let mut t = [[0u32; 8]; 16];
+    /// For each `LANES`-bit lane mask, the u32 lanes (`WIDTH` per lane: a 64-bit lane is two)
+    /// of its set lanes, packed to the front.
+    const fn packed_lanes<const MASKS: usize, const LANES: usize, const WIDTH: usize>(
+    ) -> [[u32; 8]; MASKS] {
+        let mut t = [[0u32; 8]; MASKS];
         let mut m = 0;
-        while m < 16 {
+        while m < MASKS {
             let (mut j, mut lane) = (0, 0);
-            while lane < 4 {
+            while lane < LANES {
                 if m >> lane & 1 == 1 {
-                    t[m][2 * j] = 2 * lane as u32;
-                    t[m][2 * j + 1] = 2 * lane as u32 + 1;
+                    let mut k = 0;
+                    while k < WIDTH {
+                        t[m][WIDTH * j + k] = (WIDTH * lane + k) as u32;
+                        k += 1;
+                    }
                     j += 1;
                 }
                 lane += 1;
@@ -229,25 +228,13 @@ mod simd {
             m += 1;
         }
         t
-    };
+    }
+
+    /// For each 4-bit lane mask, the u32 lane pairs of its 64-bit lanes, packed to the front.
+    static PACK64: [[u32; 8]; 16] = packed_lanes::<16, 4, 2>();
 
     /// For each 8-bit lane mask, its set lanes' numbers, packed to the front.
-    static LANES8: [[u32; 8]; 256] = {
-        let mut t = [[0u32; 8]; 256];
-        let mut m = 0;
-        while m < 256 {
-            let (mut j, mut lane) = (0, 0);
-            while lane < 8 {
-                if m >> lane & 1 == 1 {
-                    t[m][j] = lane as u32;
-                    j += 1;
-                }
-                lane += 1;
-            }
-            m += 1;
-        }
-        t
-    };
+    static LANES8: [[u32; 8]; 256] = packed_lanes::<256, 8, 1>();
 
     /// Signed order-preserving keys of four scores (the scalar `key` with the sign bit flipped)
     /// and their NaN lanes.
@@ -403,7 +390,7 @@ mod tests {
             assert_eq!(select_top_k(&s, kappa).unwrap(), want, "case {case}");
             let (mut keys, mut out) = (Vec::new(), Vec::new());
             let n = selection_count(kappa, s.len()).unwrap();
-            select_impl::<false>(&s, n, &mut keys, &mut out).unwrap();
+            select_impl::<false>(SelectArgs(&s, n, &mut keys, &mut out)).unwrap();
             assert_eq!(out, want, "portable, case {case}");
         }
     }

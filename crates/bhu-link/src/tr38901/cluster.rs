@@ -1,7 +1,7 @@
 //! Steps 1–11 of TR 38.901 §7.5 for one link: [`generate_link`].
 
 use super::lsp::{draw_lsps, link_params, LinkParams, Lsps};
-use super::pathloss::{check_link, los_probability, pathloss_unchecked};
+use super::pathloss::{check_link, los_probability, pathloss_unchecked, LinkInputs};
 use super::tables as t;
 use super::{ClusterOptions, ClusteredLink, LargeScale, LinkGeometry, Scenario};
 use crate::geometry::{norm, sub, Direction, SPEED_OF_LIGHT_M_S};
@@ -57,7 +57,15 @@ pub fn generate_link(
     let pl = pathloss_unchecked(s, los, d2d, d3d, h_bs, h_ut, fc);
 
     // Step 4: large-scale parameters.
-    let params = link_params(s, los, d2d, h_bs, h_ut, fc, opts.aerial_model)?;
+    let link = LinkInputs {
+        s,
+        los,
+        d2d,
+        h_bs,
+        h_ut,
+        carrier_hz: fc,
+    };
+    let params = link_params(link, opts.aerial_model)?;
     let lsp = draw_lsps(&params, rng)?;
 
     let gain = if opts.apply_pathloss {
@@ -134,50 +142,30 @@ fn wrap_zenith_deg(x: f64) -> f64 {
     }
 }
 
-/// Cluster azimuths (eq. 7.5-9…7.5-12) in degrees.
-fn cluster_azimuths<R: Rng + ?Sized>(
+/// Cluster angles in degrees: per cluster ±`base(ratio)` plus N(0, (spread/7)²) jitter (azimuths
+/// eq. 7.5-9…7.5-12, zeniths eq. 7.5-14…7.5-17, 7.5-19). In LOS the first cluster is moved to
+/// `los_deg` (eq. 7.5-12, 7.5-17; no ZOD offset), in NLOS all are moved by `los_deg` and the
+/// zenith offset (`None` for azimuths).
+fn cluster_angles<R: Rng + ?Sized>(
     spread_deg: f64,
     los_deg: f64,
+    nlos_offset_deg: Option<f64>,
     ratios: &[f64],
-    c_phi: f64,
     los: bool,
     rng: &mut R,
+    base: impl Fn(f64) -> f64,
 ) -> Vec<f64> {
     let raw: Vec<f64> = ratios
         .iter()
-        .map(|r| {
-            let base = 2.0 * (spread_deg / t::AZIMUTH_AS_DIVISOR) * (-r.ln()).sqrt() / c_phi;
-            random_sign(rng) * base + normal(rng) * spread_deg / t::ANGLE_JITTER_DIVISOR
-        })
+        .map(|&r| random_sign(rng) * base(r) + normal(rng) * spread_deg / t::ANGLE_JITTER_DIVISOR)
         .collect();
-    let shift = if los { raw[0] } else { 0.0 };
-    raw.iter().map(|v| v - shift + los_deg).collect()
-}
-
-/// Cluster zeniths (eq. 7.5-14…7.5-17, 7.5-19) in degrees.
-#[allow(clippy::too_many_arguments)]
-fn cluster_zeniths<R: Rng + ?Sized>(
-    spread_deg: f64,
-    los_deg: f64,
-    offset_deg: f64,
-    ratios: &[f64],
-    c_theta: f64,
-    los: bool,
-    rng: &mut R,
-) -> Vec<f64> {
-    let raw: Vec<f64> = ratios
-        .iter()
-        .map(|r| {
-            let base = -spread_deg * r.ln() / c_theta;
-            random_sign(rng) * base + normal(rng) * spread_deg / t::ANGLE_JITTER_DIVISOR
+    raw.iter()
+        .map(|v| match nlos_offset_deg {
+            _ if los => v - raw[0] + los_deg,
+            Some(offset) => v + los_deg + offset,
+            None => v + los_deg,
         })
-        .collect();
-    if los {
-        // eq. 7.5-17 (also for ZOD in LOS: no offset).
-        raw.iter().map(|v| v - raw[0] + los_deg).collect()
-    } else {
-        raw.iter().map(|v| v + los_deg + offset_deg).collect()
-    }
+        .collect()
 }
 
 /// Steps 5–11. Returns the rays and the number of clusters kept.
@@ -270,40 +258,31 @@ fn small_scale<R: Rng + ?Sized>(
     } else {
         (p.c_phi_nlos, p.c_theta_nlos)
     };
-    let aoa = cluster_azimuths(
-        lsp.asa_deg,
-        dirs.ue.azimuth_rad.to_degrees(),
-        &ratios,
-        c_phi,
-        los,
-        rng,
-    );
-    let aod = cluster_azimuths(
-        lsp.asd_deg,
-        dirs.bs.azimuth_rad.to_degrees(),
-        &ratios,
-        c_phi,
-        los,
-        rng,
-    );
-    let zoa = cluster_zeniths(
-        lsp.zsa_deg,
-        dirs.ue.zenith_rad.to_degrees(),
-        0.0,
-        &ratios,
-        c_theta,
-        los,
-        rng,
-    );
-    let zod = cluster_zeniths(
-        lsp.zsd_deg,
-        dirs.bs.zenith_rad.to_degrees(),
-        p.zod_offset_deg,
-        &ratios,
-        c_theta,
-        los,
-        rng,
-    );
+    // Arrival (UE side) first, then departure (BS side): the order of the draws.
+    let [aoa, aod] = [
+        (lsp.asa_deg, dirs.ue.azimuth_rad),
+        (lsp.asd_deg, dirs.bs.azimuth_rad),
+    ]
+    .map(|(spread, az)| {
+        let base = |r: f64| 2.0 * (spread / t::AZIMUTH_AS_DIVISOR) * (-r.ln()).sqrt() / c_phi;
+        cluster_angles(spread, az.to_degrees(), None, &ratios, los, &mut *rng, base)
+    });
+    let [zoa, zod] = [
+        (lsp.zsa_deg, dirs.ue.zenith_rad, 0.0),
+        (lsp.zsd_deg, dirs.bs.zenith_rad, p.zod_offset_deg),
+    ]
+    .map(|(spread, zen, offset)| {
+        let base = |r: f64| -spread * r.ln() / c_theta;
+        cluster_angles(
+            spread,
+            zen.to_degrees(),
+            Some(offset),
+            &ratios,
+            los,
+            &mut *rng,
+            base,
+        )
+    });
     let c_zod = t::ZOD_RAY_SPREAD_FACTOR * 10f64.powf(p.lg_zsd.0);
 
     // The two strongest kept clusters are split into sub-clusters (Table 7.5-5).

@@ -1,6 +1,6 @@
 //! Step 4 of TR 38.901 §7.5: the parameter set of a link and its correlated large-scale parameters.
 
-use super::pathloss::{is_aerial, k_factor_params_db_with, shadow_fading_unchecked};
+use super::pathloss::{is_aerial, k_factor_params_db_with, shadow_fading_unchecked, LinkInputs};
 use super::tables as t;
 use super::{AerialFastFading, Scenario};
 use crate::LinkError;
@@ -52,25 +52,15 @@ pub(crate) struct Lsps {
     pub zsa_deg: f64,
 }
 
-fn base_table(s: Scenario, los: bool) -> &'static t::Table756 {
+/// The Table 7.5-6 Part-1 entry and the ZSD row (Tables 7.5-7 to 7.5-9) of a link.
+fn link_tables(s: Scenario, los: bool) -> (&'static t::Table756, &'static t::ZsdRow) {
     match (s, los) {
-        (Scenario::UmaAv, true) => &t::T756_UMA_LOS,
-        (Scenario::UmaAv, false) => &t::T756_UMA_NLOS,
-        (Scenario::UmiAv, true) => &t::T756_UMI_LOS,
-        (Scenario::UmiAv, false) => &t::T756_UMI_NLOS,
-        (Scenario::RmaAv, true) => &t::T756_RMA_LOS,
-        (Scenario::RmaAv, false) => &t::T756_RMA_NLOS,
-    }
-}
-
-fn zsd_row(s: Scenario, los: bool) -> &'static t::ZsdRow {
-    match (s, los) {
-        (Scenario::UmaAv, true) => &t::ZSD_UMA_LOS,
-        (Scenario::UmaAv, false) => &t::ZSD_UMA_NLOS,
-        (Scenario::UmiAv, true) => &t::ZSD_UMI_LOS,
-        (Scenario::UmiAv, false) => &t::ZSD_UMI_NLOS,
-        (Scenario::RmaAv, true) => &t::ZSD_RMA_LOS,
-        (Scenario::RmaAv, false) => &t::ZSD_RMA_NLOS,
+        (Scenario::UmaAv, true) => (&t::T756_UMA_LOS, &t::ZSD_UMA_LOS),
+        (Scenario::UmaAv, false) => (&t::T756_UMA_NLOS, &t::ZSD_UMA_NLOS),
+        (Scenario::UmiAv, true) => (&t::T756_UMI_LOS, &t::ZSD_UMI_LOS),
+        (Scenario::UmiAv, false) => (&t::T756_UMI_NLOS, &t::ZSD_UMI_NLOS),
+        (Scenario::RmaAv, true) => (&t::T756_RMA_LOS, &t::ZSD_RMA_LOS),
+        (Scenario::RmaAv, false) => (&t::T756_RMA_NLOS, &t::ZSD_RMA_NLOS),
     }
 }
 
@@ -132,22 +122,23 @@ fn zod_offset_deg(s: Scenario, los: bool, d2d: f64, h_ut: f64, fc_ghz: f64) -> f
 }
 
 /// Assembles the parameters of a link. Inputs must already be validated.
-#[allow(clippy::too_many_arguments)]
 pub(crate) fn link_params(
-    s: Scenario,
-    los: bool,
-    d2d: f64,
-    h_bs: f64,
-    h_ut: f64,
-    carrier_hz: f64,
+    link: LinkInputs,
     model: AerialFastFading,
 ) -> Result<LinkParams, LinkError> {
+    let LinkInputs {
+        s,
+        los,
+        d2d,
+        h_bs,
+        h_ut,
+        carrier_hz,
+    } = link;
     let fc_ghz = carrier_hz / 1e9;
-    let base = base_table(s, los);
+    let (base, zrow) = link_tables(s, los);
     let x = freq_variable(s, fc_ghz);
     let ev = |m: &t::MuSigma| (m.mu.at(x), m.sigma.at(x));
 
-    let zrow = zsd_row(s, los);
     let term = match zrow.height_term {
         t::ZsdHeightTerm::UtMinus1_5 => h_ut - t::H_UT_REF_M,
         t::ZsdHeightTerm::AbsUtMinusBs => (h_ut - h_bs).abs(),
@@ -196,7 +187,7 @@ pub(crate) fn link_params(
         lg_zsa,
         lg_zsd,
         k_db,
-        sigma_sf_db: shadow_fading_unchecked(s, los, d2d, h_bs, h_ut, carrier_hz),
+        sigma_sf_db: shadow_fading_unchecked(link),
         corr: base.corr.matrix(),
         zod_offset_deg: zod_offset_deg(s, los, d2d, h_ut, fc_ghz),
         r_tau: base.r_tau,
@@ -306,16 +297,15 @@ mod tests {
     fn aerial_alt2_parameters_at_50_m() {
         // UMa-AV LOS, h = 50 m (log10 = 1.698970): μ_lgDS = −0.31·1.698970 − 6.845 = −7.371681,
         // σ = 0.7294·exp(0.07) = 0.782287; μ_lgASA = −2.4985·1.698970 − 1.602 = −5.846877.
-        let p = link_params(
-            Scenario::UmaAv,
-            true,
-            300.0,
-            25.0,
-            50.0,
-            2e9,
-            AerialFastFading::ModifiedLsp,
-        )
-        .unwrap();
+        let uma_los = LinkInputs {
+            s: Scenario::UmaAv,
+            los: true,
+            d2d: 300.0,
+            h_bs: 25.0,
+            h_ut: 50.0,
+            carrier_hz: 2e9,
+        };
+        let p = link_params(uma_los, AerialFastFading::ModifiedLsp).unwrap();
         assert!((p.lg_ds.0 + 7.371681).abs() < 1e-6);
         assert!((p.lg_ds.1 - 0.782287).abs() < 1e-6);
         assert!((p.lg_asa.0 + 5.846877).abs() < 1e-6);
@@ -323,16 +313,7 @@ mod tests {
         // c_DS = max(0.25, 6.5622 − 3.4084·log10(6)) ns = 3.910 ns (fc clamped to 6 GHz).
         assert!((p.c_ds_s - 3.9100e-9).abs() < 1e-12);
         // Alternative 3 keeps the TR 38.901 UMa LOS DS and sets K = 15 dB.
-        let q = link_params(
-            Scenario::UmaAv,
-            true,
-            300.0,
-            25.0,
-            50.0,
-            2e9,
-            AerialFastFading::ConstantK,
-        )
-        .unwrap();
+        let q = link_params(uma_los, AerialFastFading::ConstantK).unwrap();
         assert!((q.lg_ds.0 - (-6.955 - 0.0963 * 6f64.log10())).abs() < 1e-12);
         assert_eq!(q.k_db, Some((15.0, 0.0)));
     }

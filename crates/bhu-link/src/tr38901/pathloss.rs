@@ -355,35 +355,45 @@ pub fn shadow_fading_std_db(
         .sqrt()
         .max(t::MIN_D3D_M);
     check_link(s, Some(los), d2d_m, d3d, h_bs_m, h_ut_m, carrier_hz)?;
-    Ok(shadow_fading_unchecked(
-        s, los, d2d_m, h_bs_m, h_ut_m, carrier_hz,
-    ))
+    Ok(shadow_fading_unchecked(LinkInputs {
+        s,
+        los,
+        d2d: d2d_m,
+        h_bs: h_bs_m,
+        h_ut: h_ut_m,
+        carrier_hz,
+    }))
 }
 
-pub(crate) fn shadow_fading_unchecked(
-    s: Scenario,
-    los: bool,
-    d2d: f64,
-    h_bs: f64,
-    h_ut: f64,
-    carrier_hz: f64,
-) -> f64 {
-    if is_aerial(s, h_ut) {
-        match (s, los) {
-            (Scenario::RmaAv, true) => t::SF_RMA_AV_LOS.0 * (t::SF_RMA_AV_LOS.1 * h_ut).exp(),
+/// What the large-scale tables read of one link (validated): scenario, condition, 2D distance
+/// and BS / UT heights in metres, carrier in Hz.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct LinkInputs {
+    pub s: Scenario,
+    pub los: bool,
+    pub d2d: f64,
+    pub h_bs: f64,
+    pub h_ut: f64,
+    pub carrier_hz: f64,
+}
+
+pub(crate) fn shadow_fading_unchecked(link: LinkInputs) -> f64 {
+    if is_aerial(link.s, link.h_ut) {
+        match (link.s, link.los) {
+            (Scenario::RmaAv, true) => t::SF_RMA_AV_LOS.0 * (t::SF_RMA_AV_LOS.1 * link.h_ut).exp(),
             (Scenario::RmaAv, false) => t::SF_RMA_AV_NLOS_DB,
-            (Scenario::UmaAv, true) => t::SF_UMA_AV_LOS.0 * (t::SF_UMA_AV_LOS.1 * h_ut).exp(),
+            (Scenario::UmaAv, true) => t::SF_UMA_AV_LOS.0 * (t::SF_UMA_AV_LOS.1 * link.h_ut).exp(),
             (Scenario::UmaAv, false) => t::SF_UMA_AV_NLOS_DB,
             (Scenario::UmiAv, true) => {
                 let (a, b, floor) = t::SF_UMI_AV_LOS;
-                (a * (b * h_ut).exp()).max(floor)
+                (a * (b * link.h_ut).exp()).max(floor)
             }
             (Scenario::UmiAv, false) => t::SF_UMI_AV_NLOS_DB,
         }
     } else {
-        match (s, los) {
+        match (link.s, link.los) {
             (Scenario::RmaAv, true) => {
-                if d2d <= rma_breakpoint_m(h_bs, h_ut, carrier_hz) {
+                if link.d2d <= rma_breakpoint_m(link.h_bs, link.h_ut, link.carrier_hz) {
                     t::SF_RMA_LOS_BEFORE_BP_DB
                 } else {
                     t::SF_RMA_LOS_AFTER_BP_DB

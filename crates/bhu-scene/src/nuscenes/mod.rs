@@ -59,6 +59,22 @@
 //!   tables.
 //! - [`fixture`]: a tiny hand-made dataset for tests, examples and benches.
 
+/// `root()` and `version()` of the reader and the writer, which both keep the folder they were
+/// opened on as `root: PathBuf` and `version: String`.
+macro_rules! root_and_version {
+    () => {
+        /// The dataset root.
+        pub fn root(&self) -> &Path {
+            &self.root
+        }
+
+        /// The version folder name.
+        pub fn version(&self) -> &str {
+            &self.version
+        }
+    };
+}
+
 pub mod fixture;
 pub mod manifest;
 pub mod preprocess;

@@ -418,15 +418,7 @@ impl Dataset {
         super::manifest::verify(&self.root, &self.version, &required, progress)
     }
 
-    /// The dataset root.
-    pub fn root(&self) -> &Path {
-        &self.root
-    }
-
-    /// The version folder name.
-    pub fn version(&self) -> &str {
-        &self.version
-    }
+    root_and_version!();
 
     /// The raw tables, as loaded.
     pub fn tables(&self) -> &Tables {
@@ -578,10 +570,22 @@ struct Built {
     samples: Vec<SampleView>,
 }
 
-type Index<'a> = HashMap<&'a str, usize>;
+/// The row of each token of one table; its name is the target a dangling key names.
+struct Index<'a> {
+    table: &'static str,
+    rows: HashMap<&'a str, usize>,
+}
+
+impl std::ops::Index<&str> for Index<'_> {
+    type Output = usize;
+
+    fn index(&self, token: &str) -> &usize {
+        &self.rows[token]
+    }
+}
 
 fn index<'a, T>(
-    table: &str,
+    table: &'static str,
     rows: &'a [T],
     tok: impl Fn(&'a T) -> &'a str,
 ) -> Result<Index<'a>, DatasetError> {
@@ -595,29 +599,48 @@ fn index<'a, T>(
             });
         }
     }
-    Ok(m)
+    Ok(Index { table, rows: m })
 }
 
-/// Checks a foreign key; `optional` keys may be empty.
-fn check_ref(
-    table: &str,
-    token: &str,
-    field: &str,
-    target: &str,
-    idx: &Index<'_>,
-    value: &str,
-    optional: bool,
-) -> Result<(), DatasetError> {
-    if (optional && value.is_empty()) || idx.contains_key(value) {
-        Ok(())
-    } else {
-        Err(DatasetError::DanglingToken {
-            table: table.into(),
-            token: token.into(),
-            field: field.into(),
-            target: target.into(),
-            missing: value.into(),
-        })
+/// The foreign keys of one row (`token` of `table`), checked one by one.
+struct Row<'r> {
+    table: &'static str,
+    token: &'r str,
+}
+
+impl<'r> Row<'r> {
+    fn new(table: &'static str, token: &'r str) -> Self {
+        Row { table, token }
+    }
+
+    /// `field` must hold a token of `target`.
+    fn must(&self, field: &str, target: &Index<'_>, value: &str) -> Result<(), DatasetError> {
+        self.check(field, target, value, false)
+    }
+
+    /// `field` must be empty or hold a token of `target`.
+    fn may(&self, field: &str, target: &Index<'_>, value: &str) -> Result<(), DatasetError> {
+        self.check(field, target, value, true)
+    }
+
+    fn check(
+        &self,
+        field: &str,
+        target: &Index<'_>,
+        value: &str,
+        optional: bool,
+    ) -> Result<(), DatasetError> {
+        if (optional && value.is_empty()) || target.rows.contains_key(value) {
+            Ok(())
+        } else {
+            Err(DatasetError::DanglingToken {
+                table: self.table.into(),
+                token: self.token.into(),
+                field: field.into(),
+                target: target.table.into(),
+                missing: value.into(),
+            })
+        }
     }
 }
 
@@ -681,100 +704,54 @@ impl<'a> Indexes<'a> {
 /// Checks that every foreign key of every table resolves, table by table.
 fn check_foreign_keys(t: &Tables, ix: &Indexes<'_>) -> Result<(), DatasetError> {
     for r in &t.scene {
-        let c = |f, tg, i, v| check_ref("scene", &r.token, f, tg, i, v, false);
-        c("log_token", "log", &ix.log, &r.log_token)?;
-        c(
-            "first_sample_token",
-            "sample",
-            &ix.sample,
-            &r.first_sample_token,
-        )?;
-        c(
-            "last_sample_token",
-            "sample",
-            &ix.sample,
-            &r.last_sample_token,
-        )?;
+        let row = Row::new("scene", &r.token);
+        row.must("log_token", &ix.log, &r.log_token)?;
+        row.must("first_sample_token", &ix.sample, &r.first_sample_token)?;
+        row.must("last_sample_token", &ix.sample, &r.last_sample_token)?;
     }
     for r in &t.sample {
-        let c = |f, tg, i, v, o| check_ref("sample", &r.token, f, tg, i, v, o);
-        c("scene_token", "scene", &ix.scene, &r.scene_token, false)?;
-        c("prev", "sample", &ix.sample, &r.prev, true)?;
-        c("next", "sample", &ix.sample, &r.next, true)?;
+        let row = Row::new("sample", &r.token);
+        row.must("scene_token", &ix.scene, &r.scene_token)?;
+        row.may("prev", &ix.sample, &r.prev)?;
+        row.may("next", &ix.sample, &r.next)?;
     }
     for r in &t.sample_data {
-        let c = |f, tg, i, v, o| check_ref("sample_data", &r.token, f, tg, i, v, o);
-        c("sample_token", "sample", &ix.sample, &r.sample_token, false)?;
-        c(
-            "ego_pose_token",
-            "ego_pose",
-            &ix.ego,
-            &r.ego_pose_token,
-            false,
-        )?;
-        c(
+        let row = Row::new("sample_data", &r.token);
+        row.must("sample_token", &ix.sample, &r.sample_token)?;
+        row.must("ego_pose_token", &ix.ego, &r.ego_pose_token)?;
+        row.must(
             "calibrated_sensor_token",
-            "calibrated_sensor",
             &ix.cs,
             &r.calibrated_sensor_token,
-            false,
         )?;
-        c("prev", "sample_data", &ix.sd, &r.prev, true)?;
-        c("next", "sample_data", &ix.sd, &r.next, true)?;
+        row.may("prev", &ix.sd, &r.prev)?;
+        row.may("next", &ix.sd, &r.next)?;
     }
     for r in &t.calibrated_sensor {
-        check_ref(
-            "calibrated_sensor",
-            &r.token,
-            "sensor_token",
-            "sensor",
-            &ix.sensor,
-            &r.sensor_token,
-            false,
-        )?;
+        let row = Row::new("calibrated_sensor", &r.token);
+        row.must("sensor_token", &ix.sensor, &r.sensor_token)?;
     }
     for r in &t.sample_annotation {
-        let c = |f, tg, i, v, o| check_ref("sample_annotation", &r.token, f, tg, i, v, o);
-        c("sample_token", "sample", &ix.sample, &r.sample_token, false)?;
-        c(
-            "instance_token",
-            "instance",
-            &ix.inst,
-            &r.instance_token,
-            false,
-        )?;
-        c(
-            "visibility_token",
-            "visibility",
-            &ix.vis,
-            &r.visibility_token,
-            true,
-        )?;
+        let row = Row::new("sample_annotation", &r.token);
+        row.must("sample_token", &ix.sample, &r.sample_token)?;
+        row.must("instance_token", &ix.inst, &r.instance_token)?;
+        row.may("visibility_token", &ix.vis, &r.visibility_token)?;
         for a in &r.attribute_tokens {
-            c("attribute_tokens", "attribute", &ix.attr, a, false)?;
+            row.must("attribute_tokens", &ix.attr, a)?;
         }
-        c("prev", "sample_annotation", &ix.ann, &r.prev, true)?;
-        c("next", "sample_annotation", &ix.ann, &r.next, true)?;
+        row.may("prev", &ix.ann, &r.prev)?;
+        row.may("next", &ix.ann, &r.next)?;
     }
     for r in &t.instance {
-        let c = |f, tg, i, v| check_ref("instance", &r.token, f, tg, i, v, false);
-        c("category_token", "category", &ix.cat, &r.category_token)?;
-        c(
-            "first_annotation_token",
-            "sample_annotation",
-            &ix.ann,
-            &r.first_annotation_token,
-        )?;
-        c(
-            "last_annotation_token",
-            "sample_annotation",
-            &ix.ann,
-            &r.last_annotation_token,
-        )?;
+        let row = Row::new("instance", &r.token);
+        row.must("category_token", &ix.cat, &r.category_token)?;
+        row.must("first_annotation_token", &ix.ann, &r.first_annotation_token)?;
+        row.must("last_annotation_token", &ix.ann, &r.last_annotation_token)?;
     }
     for r in &t.map {
+        let row = Row::new("map", &r.token);
         for l in &r.log_tokens {
-            check_ref("map", &r.token, "log_tokens", "log", &ix.log, l, false)?;
+            row.must("log_tokens", &ix.log, l)?;
         }
     }
     Ok(())
@@ -913,6 +890,7 @@ fn scene_chain(
     while !cur.is_empty() {
         let s = *ix
             .sample
+            .rows
             .get(cur)
             .ok_or_else(|| broken(format!("next points to missing sample {cur}")))?;
         let rec = &t.sample[s];

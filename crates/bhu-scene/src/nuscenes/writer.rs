@@ -99,15 +99,7 @@ impl NuScenesWriter {
         })
     }
 
-    /// The dataset root.
-    pub fn root(&self) -> &Path {
-        &self.root
-    }
-
-    /// The version folder name.
-    pub fn version(&self) -> &str {
-        &self.version
-    }
+    root_and_version!();
 
     /// The tables built so far (written by [`finish`](Self::finish)).
     pub fn tables(&self) -> &Tables {

@@ -378,41 +378,40 @@ pub fn encode_with(
     bits: u8,
     coding: Option<IndexCodingKind>,
 ) -> Result<Vec<u8>, SparseError> {
+    let args = EncodeArgs(uav_id, frame_id, image, indices, kappa, bits, coding);
     #[cfg(target_arch = "x86_64")]
     {
         if simd::available() {
             // SAFETY: the CPU has the features `encode_simd` is compiled for (checked above).
-            return unsafe { encode_simd(uav_id, frame_id, image, indices, kappa, bits, coding) };
+            return unsafe { encode_simd(args) };
         }
     }
-    encode_impl::<false>(uav_id, frame_id, image, indices, kappa, bits, coding)
+    encode_impl::<false>(args)
 }
+
+/// The arguments of [`encode_with`] in its order (`uav_id`, `frame_id`, `image`, `indices`,
+/// `kappa`, `bits`, `coding`), as one value for its portable and AVX2 builds.
+#[derive(Clone, Copy)]
+struct EncodeArgs<'a>(
+    u16,
+    u32,
+    &'a Image,
+    &'a [u32],
+    f32,
+    u8,
+    Option<IndexCodingKind>,
+);
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,bmi1,bmi2,lzcnt,popcnt")]
-unsafe fn encode_simd(
-    uav_id: u16,
-    frame_id: u32,
-    image: &Image,
-    indices: &[u32],
-    kappa: f32,
-    bits: u8,
-    coding: Option<IndexCodingKind>,
-) -> Result<Vec<u8>, SparseError> {
-    encode_impl::<true>(uav_id, frame_id, image, indices, kappa, bits, coding)
+unsafe fn encode_simd(args: EncodeArgs<'_>) -> Result<Vec<u8>, SparseError> {
+    encode_impl::<true>(args)
 }
 
 /// [`encode_with`]; `SIMD`: compiled for AVX2 (only where the CPU has it; the bytes are the same).
 #[inline(always)]
-fn encode_impl<const SIMD: bool>(
-    uav_id: u16,
-    frame_id: u32,
-    image: &Image,
-    indices: &[u32],
-    kappa: f32,
-    bits: u8,
-    coding: Option<IndexCodingKind>,
-) -> Result<Vec<u8>, SparseError> {
+fn encode_impl<const SIMD: bool>(args: EncodeArgs<'_>) -> Result<Vec<u8>, SparseError> {
+    let EncodeArgs(uav_id, frame_id, image, indices, kappa, bits, coding) = args;
     let pixels = image.pixels();
     if image.data.len() != image.channels * pixels {
         return Err(SparseError::Shape(format!(
@@ -661,7 +660,8 @@ mod simd_tests {
             ] {
                 let simd = encode_with(1, 2, &image, &indices, 0.5, bits, coding).unwrap();
                 let portable =
-                    encode_impl::<false>(1, 2, &image, &indices, 0.5, bits, coding).unwrap();
+                    encode_impl::<false>(EncodeArgs(1, 2, &image, &indices, 0.5, bits, coding))
+                        .unwrap();
                 assert_eq!(simd, portable, "case {case}, {coding:?}");
             }
         }

@@ -179,20 +179,15 @@ fn hand_built_tiny_packets() {
     assert_eq!(p.dequantized_values(), vec![1.0, 128.0 / 255.0]);
     assert_eq!(p.to_bytes().unwrap(), bytes);
 
+    // The same packet with its index coding forced.
+    let forced =
+        |bits, kind| encode_with(0x0102, 0x0A0B_0C0D, &img, &idx, 0.25, bits, Some(kind)).unwrap();
+
     // Varint: gaps 1, 4 → 01 04.
     let mut expected = tiny_header(1, 0, 8, 2);
     expected.extend_from_slice(&[0x01, 0x04, 0xFF, 0x80]);
     expected.extend_from_slice(&[0x11, 0xCE, 0x0B, 0x5F]);
-    let bytes = encode_with(
-        0x0102,
-        0x0A0B_0C0D,
-        &img,
-        &idx,
-        0.25,
-        8,
-        Some(IndexCodingKind::DeltaVarint),
-    )
-    .unwrap();
+    let bytes = forced(8, IndexCodingKind::DeltaVarint);
     assert_eq!(bytes, expected);
     assert_eq!(decode(&bytes).unwrap().indices, vec![1, 6]);
 
@@ -200,16 +195,7 @@ fn hand_built_tiny_packets() {
     let mut expected = tiny_header(2, 1, 12, 1);
     expected.extend_from_slice(&[0x70, 0xFF, 0xF8, 0x00]);
     expected.extend_from_slice(&[0xDA, 0x76, 0x0D, 0x51]);
-    let bytes = encode_with(
-        0x0102,
-        0x0A0B_0C0D,
-        &img,
-        &idx,
-        0.25,
-        12,
-        Some(IndexCodingKind::DeltaRice),
-    )
-    .unwrap();
+    let bytes = forced(12, IndexCodingKind::DeltaRice);
     assert_eq!(bytes, expected);
     let p = decode(&bytes).unwrap();
     assert_eq!(p.header.coding, IndexCoding::DeltaRice { k: 1 });
