@@ -575,3 +575,492 @@ fn kernels_give_identical_bits_on_one_and_three_threads() {
         );
     }
 }
+
+/// Window attention with burn's own operations (the generic path of `swin::WindowAttention`).
+fn window_attention_burn(
+    qkv: Tensor<3>,
+    table: Tensor<2>,
+    mask: Option<Tensor<3>>,
+    heads: usize,
+    m: usize,
+) -> Tensor<3> {
+    use burn::tensor::{activation::softmax, Int};
+    let [bn, n, c3] = qkv.dims();
+    let c = c3 / 3;
+    let d = c / heads;
+    let qkv = qkv.reshape([bn, n, 3, heads, d]).permute([2, 0, 3, 1, 4]);
+    let part = |i: usize| qkv.clone().narrow(0, i, 1).reshape([bn, heads, n, d]);
+    let (q, k, v) = (part(0), part(1), part(2));
+    let q = q.mul_scalar((d as f64).powf(-0.5));
+    let index = Tensor::<1, Int>::from_data(
+        TensorData::new(
+            bhu_perception::swin::window::relative_position_index(m),
+            [n * n],
+        ),
+        &table.device(),
+    );
+    let bias = table
+        .select(0, index)
+        .reshape([n, n, heads])
+        .permute([2, 0, 1]);
+    let mut attn = q.matmul(k.swap_dims(2, 3)) + bias.unsqueeze_dim::<4>(0);
+    if let Some(mask) = mask {
+        let nw = mask.dims()[0];
+        attn = (attn.reshape([bn / nw, nw, heads, n, n])
+            + mask.unsqueeze_dim::<4>(1).unsqueeze_dim::<5>(0))
+        .reshape([bn, heads, n, n]);
+    }
+    softmax(attn, 3)
+        .matmul(v)
+        .swap_dims(1, 2)
+        .reshape([bn, n, c])
+}
+
+/// A 0 / −100 mask `[nw, n, n]` from random region labels (3 regions per window).
+fn region_mask(seed: u64, nw: usize, n: usize) -> Vec<f32> {
+    let labels: Vec<u32> = uniform(seed, nw * n, 0.0, 3.0)
+        .iter()
+        .map(|&u| u as u32)
+        .collect();
+    let mut mask = Vec::with_capacity(nw * n * n);
+    for w in 0..nw {
+        for i in 0..n {
+            for j in 0..n {
+                let same = labels[w * n + i] == labels[w * n + j];
+                mask.push(if same { 0.0 } else { -100.0 });
+            }
+        }
+    }
+    mask
+}
+
+/// `[output, ∂/∂qkv, ∂/∂table]` of window attention (kernel or burn) on one case.
+fn window_attention_case(
+    kernel: bool,
+    (windows, heads, m, c, mask_windows): (usize, usize, usize, usize, usize),
+    seed: u64,
+) -> [Vec<f32>; 3] {
+    use bhu_perception::kernels::attention::window_attention;
+    let device = Device::flex().autodiff();
+    let n = m * m;
+    let t = (2 * m - 1) * (2 * m - 1);
+    let qkv = Tensor::<3>::from_data(
+        TensorData::new(
+            uniform(seed, windows * n * 3 * c, -2.0, 2.0),
+            [windows, n, 3 * c],
+        ),
+        &device,
+    )
+    .require_grad();
+    let table = Tensor::<2>::from_data(
+        TensorData::new(uniform(seed + 1, t * heads, -1.0, 1.0), [t, heads]),
+        &device,
+    )
+    .require_grad();
+    let mask = (mask_windows > 0).then(|| {
+        Tensor::<3>::from_data(
+            TensorData::new(region_mask(seed + 2, mask_windows, n), [mask_windows, n, n]),
+            &device,
+        )
+    });
+    let out = if kernel {
+        window_attention(qkv.clone(), table.clone(), mask, heads, m)
+    } else {
+        window_attention_burn(qkv.clone(), table.clone(), mask, heads, m)
+    };
+    let coef = Tensor::<3>::from_data(
+        TensorData::new(
+            uniform(seed + 3, windows * n * c, -1.0, 1.0),
+            [windows, n, c],
+        ),
+        &device,
+    );
+    let grads = (out.clone() * coef).sum().backward();
+    [
+        to_vec(out),
+        to_vec(qkv.grad(&grads).expect("qkv gradient")),
+        to_vec(table.grad(&grads).expect("table gradient")),
+    ]
+}
+
+#[test]
+fn kernel_window_attention_matches_burns_values_and_gradients() {
+    // (windows, heads, M, C, mask windows; 0 = no mask): Swin nano's first stage, several heads
+    // with a shifted-window mask, window counts that do not fill the last parallel block.
+    let cases = [
+        (10, 1, 7, 32, 0),
+        (21, 2, 3, 8, 3),
+        (12, 4, 7, 16, 6),
+        (3, 8, 2, 24, 1),
+    ];
+    for (idx, case) in cases.into_iter().enumerate() {
+        let ours = window_attention_case(true, case, 100 + idx as u64);
+        let burns = window_attention_case(false, case, 100 + idx as u64);
+        for (what, (a, b)) in ["output", "d/dqkv", "d/dtable"]
+            .iter()
+            .zip(ours.iter().zip(&burns))
+        {
+            assert_all_close(a, b, 2e-5, &format!("case {idx} {case:?} {what}"));
+        }
+    }
+}
+
+#[test]
+fn window_attention_gives_identical_bits_on_one_and_three_threads() {
+    let pool = |n: usize| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build()
+            .unwrap()
+    };
+    // 43 windows: six parallel blocks, the last partial.
+    let case = (43, 2, 7, 16, 7);
+    let one = pool(1).install(|| window_attention_case(true, case, 9));
+    let three = pool(3).install(|| window_attention_case(true, case, 9));
+    for (k, (a, b)) in one.iter().zip(&three).enumerate() {
+        let same = a.iter().zip(b).all(|(u, v)| u.to_bits() == v.to_bits());
+        assert!(
+            same && a.len() == b.len(),
+            "window attention result {k} differs between 1 and 3 threads"
+        );
+    }
+}
+
+/// `[output, ∂/∂x, ∂/∂γ, ∂/∂β]` of LayerNorm (kernel or burn) on `x` `shape`.
+fn layer_norm_case(kernel: bool, shape: [usize; 4], epsilon: f64, seed: u64) -> [Vec<f32>; 4] {
+    use bhu_perception::kernels::layer_norm::layer_norm;
+    use burn::nn::LayerNormConfig;
+    let device = Device::flex().autodiff();
+    let c = shape[3];
+    let mut ln = LayerNormConfig::new(c).with_epsilon(epsilon).init(&device);
+    ln.gamma = Param::from_tensor(Tensor::from_data(
+        TensorData::new(uniform(seed, c, 0.5, 1.5), [c]),
+        &device,
+    ));
+    ln.beta = Some(Param::from_tensor(Tensor::from_data(
+        TensorData::new(uniform(seed + 1, c, -0.5, 0.5), [c]),
+        &device,
+    )));
+    let len = shape.iter().product();
+    // Non-zero means and three narrow rows (σ ≈ 0.2 around 2.4), so centring matters.
+    let mut data = uniform(seed + 2, len, -1.0, 3.0);
+    for v in data[..3 * c].iter_mut() {
+        *v = 2.0 + *v * 0.2;
+    }
+    let x = Tensor::<4>::from_data(TensorData::new(data, shape), &device).require_grad();
+    let out = if kernel {
+        layer_norm(&ln, x.clone())
+    } else {
+        ln.forward(x.clone())
+    };
+    let coef = Tensor::<4>::from_data(
+        TensorData::new(uniform(seed + 3, len, -1.0, 1.0), shape),
+        &device,
+    );
+    let grads = (out.clone() * coef).sum().backward();
+    let beta = ln.beta.as_ref().unwrap().val();
+    [
+        to_vec(out),
+        to_vec(x.grad(&grads).expect("input gradient")),
+        to_vec(ln.gamma.val().grad(&grads).expect("γ gradient")),
+        to_vec(beta.grad(&grads).expect("β gradient")),
+    ]
+}
+
+#[test]
+fn kernel_layer_norm_matches_burns_values_and_gradients() {
+    use bhu_perception::kernels::layer_norm::epsilon_of;
+    use burn::nn::LayerNormConfig;
+    let device = Device::flex().autodiff();
+    for eps in [1e-5, 1e-6, 0.1] {
+        let ln = LayerNormConfig::new(4).with_epsilon(eps).init(&device);
+        assert_eq!(epsilon_of(&ln), Some(eps));
+    }
+    // C = 32 (Swin nano's first stage), 20 (not a multiple of the 16 sum lanes), 128; 360 rows
+    // (two parallel blocks, the last partial).
+    let cases = [
+        ([2usize, 3, 5, 32], 1e-5),
+        ([1, 4, 3, 20], 1e-6),
+        ([4, 9, 10, 24], 1e-5),
+        ([1, 2, 3, 128], 0.1),
+    ];
+    for (idx, (shape, eps)) in cases.into_iter().enumerate() {
+        let ours = layer_norm_case(true, shape, eps, 200 + idx as u64);
+        let burns = layer_norm_case(false, shape, eps, 200 + idx as u64);
+        for (what, (a, b)) in ["output", "d/dx", "d/dγ", "d/dβ"]
+            .iter()
+            .zip(ours.iter().zip(&burns))
+        {
+            assert_all_close(a, b, 1e-4, &format!("case {idx} {shape:?} {what}"));
+        }
+    }
+}
+
+#[test]
+fn layer_norm_gives_identical_bits_on_one_and_three_threads() {
+    let pool = |n: usize| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build()
+            .unwrap()
+    };
+    // 1,400 rows: six parallel blocks, the last partial.
+    let shape = [2, 20, 35, 48];
+    let one = pool(1).install(|| layer_norm_case(true, shape, 1e-5, 9));
+    let three = pool(3).install(|| layer_norm_case(true, shape, 1e-5, 9));
+    for (k, (a, b)) in one.iter().zip(&three).enumerate() {
+        let same = a.iter().zip(b).all(|(u, v)| u.to_bits() == v.to_bits());
+        assert!(
+            same && a.len() == b.len(),
+            "layer norm result {k} differs between 1 and 3 threads"
+        );
+    }
+}
+
+#[test]
+fn kernel_window_shuffles_match_burns_pad_roll_partition_and_reverse() {
+    use bhu_perception::kernels::windows::{window_gather, window_scatter};
+    use bhu_perception::swin::window::{window_partition, window_reverse};
+    use burn::tensor::ops::PadMode;
+    // (batch, H, W, C, M, shift): exact tiling, padding on both axes, shifted and not.
+    let cases = [
+        (2, 14, 21, 3, 7, 0),
+        (1, 12, 17, 4, 7, 3),
+        (2, 7, 15, 2, 7, 3),
+        (1, 5, 4, 5, 3, 1),
+    ];
+    for (idx, (b, h, w, c, m, s)) in cases.into_iter().enumerate() {
+        let shape = [b, h, w, c];
+        let x = uniform(300 + idx as u64, b * h * w * c, -1.0, 1.0);
+        let (hp, wp) = (h.div_ceil(m) * m, w.div_ceil(m) * m);
+        let burn_gather = |t: Tensor<4>| {
+            let t = t.pad([(0, hp - h), (0, wp - w), (0, 0)], PadMode::Constant(0.0));
+            let t = if s > 0 {
+                t.roll(&[-(s as i64), -(s as i64)], &[1, 2])
+            } else {
+                t
+            };
+            window_partition(t, m)
+        };
+        let burn_scatter = |t: Tensor<3>| {
+            let t = window_reverse(t, m, hp, wp);
+            let t = if s > 0 {
+                t.roll(&[s as i64, s as i64], &[1, 2])
+            } else {
+                t
+            };
+            t.slice([0..b, 0..h, 0..w, 0..c])
+        };
+        // Round trip through both, so each map's gradient is the other's.
+        let (ko, kg) = value_and_grad(&x, shape, |t| {
+            let win = window_gather(t, m, s);
+            window_scatter(win.clone() * win, m, s, h, w)
+        });
+        let (bo, bg) = value_and_grad(&x, shape, |t| {
+            let win = burn_gather(t);
+            burn_scatter(win.clone() * win)
+        });
+        assert_all_close(&ko, &bo, 0.0, &format!("case {idx} round trip"));
+        assert_all_close(&kg, &bg, 0.0, &format!("case {idx} gradient"));
+        // The gather alone (padding slots zero).
+        let device = Device::flex();
+        let t = || Tensor::<4>::from_data(TensorData::new(x.clone(), shape), &device);
+        assert_all_close(
+            &to_vec(window_gather(t(), m, s)),
+            &to_vec(burn_gather(t())),
+            0.0,
+            &format!("case {idx} gather"),
+        );
+    }
+}
+
+/// Forward + backward times of the Swin kernels against burn's compositions on the nano
+/// backbone's first-stage shapes (12 images of 56×120 tokens, C = 32, 7×7 windows), best of 5,
+/// the two interleaved. Prints only; run with
+/// `cargo test --release --test kernels -- --ignored --nocapture swin_kernel_timings`.
+#[test]
+#[ignore]
+fn swin_kernel_timings() {
+    use bhu_perception::kernels::layer_norm::layer_norm;
+    use bhu_perception::kernels::windows::{window_gather, window_scatter};
+    use bhu_perception::swin::window::{window_partition, window_reverse};
+    use burn::nn::LayerNormConfig;
+    use burn::tensor::ops::PadMode;
+    use std::time::Instant;
+    let device = Device::flex().autodiff();
+    let (b, h, w, c, m, s) = (12usize, 56usize, 120usize, 32usize, 7usize, 3usize);
+    let (hp, wp) = (h.div_ceil(m) * m, w.div_ceil(m) * m);
+    let nw = (hp / m) * (wp / m);
+    let windows = b * nw;
+    let n = m * m;
+    let time = |f: &dyn Fn()| {
+        (0..5)
+            .map(|_| {
+                let t = Instant::now();
+                f();
+                t.elapsed().as_secs_f64()
+            })
+            .fold(f64::INFINITY, f64::min)
+    };
+    let fwd_bwd = |f: &dyn Fn(Tensor<4>) -> Tensor<4>, shape: [usize; 4]| {
+        let len: usize = shape.iter().product();
+        let x = Tensor::<4>::from_data(TensorData::new(uniform(1, len, -1.0, 1.0), shape), &device)
+            .require_grad();
+        let out = f(x.clone());
+        let grads = (out.clone() * out).sum().backward();
+        let _ = x.grad(&grads).unwrap().into_data();
+    };
+    // Attention, shifted windows (with the mask).
+    let t = (2 * m - 1) * (2 * m - 1);
+    let table = Tensor::<2>::from_data(TensorData::new(uniform(2, t, -1.0, 1.0), [t, 1]), &device)
+        .require_grad();
+    let mask = Tensor::<3>::from_data(
+        TensorData::new(
+            bhu_perception::swin::window::shifted_window_mask(hp, wp, m, s),
+            [nw, n, n],
+        ),
+        &device,
+    );
+    let qkv_shape = [1, windows, n, 3 * c];
+    let attn = |kernel: bool| {
+        let (table, mask) = (table.clone(), mask.clone());
+        move |x: Tensor<4>| {
+            let x = x.reshape([windows, n, 3 * c]);
+            let out = if kernel {
+                bhu_perception::kernels::attention::window_attention(
+                    x,
+                    table.clone(),
+                    Some(mask.clone()),
+                    1,
+                    m,
+                )
+            } else {
+                window_attention_burn(x, table.clone(), Some(mask.clone()), 1, m)
+            };
+            out.reshape([1, windows, n, c])
+        }
+    };
+    let (ka, kb) = (attn(true), attn(false));
+    let ln = LayerNormConfig::new(c).init(&device);
+    let lnk = |x: Tensor<4>| layer_norm(&ln, x);
+    let lnb = |x: Tensor<4>| ln.forward(x);
+    let shk = |x: Tensor<4>| window_scatter(window_gather(x, m, s) * 2.0, m, s, h, w);
+    let shb = |x: Tensor<4>| {
+        let t = x.pad([(0, hp - h), (0, wp - w), (0, 0)], PadMode::Constant(0.0));
+        let t = window_partition(t.roll(&[-(s as i64), -(s as i64)], &[1, 2]), m) * 2.0;
+        window_reverse(t, m, hp, wp)
+            .roll(&[s as i64, s as i64], &[1, 2])
+            .slice([0..b, 0..h, 0..w, 0..c])
+    };
+    let x_shape = [b, h, w, c];
+    for (name, k, bu, shape) in [
+        (
+            "window attention",
+            &ka as &dyn Fn(Tensor<4>) -> Tensor<4>,
+            &kb as &dyn Fn(Tensor<4>) -> Tensor<4>,
+            qkv_shape,
+        ),
+        ("layer norm", &lnk, &lnb, x_shape),
+        ("window shuffles (gather + scatter)", &shk, &shb, x_shape),
+    ] {
+        let (mut tk, mut tb) = (f64::INFINITY, f64::INFINITY);
+        for _ in 0..2 {
+            tk = tk.min(time(&|| fwd_bwd(k, shape)));
+            tb = tb.min(time(&|| fwd_bwd(bu, shape)));
+        }
+        println!(
+            "{name}: kernel {:.1} ms, burn {:.1} ms (forward + backward, {shape:?})",
+            tk * 1e3,
+            tb * 1e3
+        );
+    }
+}
+
+/// Swin blocks forward + backward (both nano first-stage blocks, regular and shifted, on 12
+/// images of 56×120 tokens, C = 32), through the kernels (`SwinBlock::forward` on Flex) and
+/// through burn's operations (the block as composed before the attention, LayerNorm and window
+/// kernels: window attention, LayerNorm and the shuffles from burn's tensors), interleaved, best
+/// of 3. Prints only; run with
+/// `cargo test --release --test kernels -- --ignored --nocapture swin_block_timings`.
+#[test]
+#[ignore]
+fn swin_block_timings() {
+    use bhu_perception::swin::window::{shifted_window_mask, window_partition, window_reverse};
+    use bhu_perception::swin::SwinBlock;
+    use bhu_perception::SwinConfig;
+    use burn::tensor::ops::PadMode;
+    use std::time::Instant;
+    let device = Device::flex().autodiff();
+    device.seed(3);
+    let backbone = SwinConfig::nano().init(&device);
+    let (b, h, w, c, m) = (12usize, 56usize, 120usize, 32usize, 7usize);
+    let (hp, wp) = (h.div_ceil(m) * m, w.div_ceil(m) * m);
+    let n = m * m;
+    let nw = (hp / m) * (wp / m);
+    let mask = Tensor::<3>::from_data(
+        TensorData::new(shifted_window_mask(hp, wp, m, m / 2), [nw, n, n]),
+        &device,
+    );
+    let generic = |blk: &SwinBlock, x: Tensor<4>| {
+        let s = blk.shift;
+        let mut y = blk.norm1.forward(x.clone());
+        y = y.pad([(0, hp - h), (0, wp - w), (0, 0)], PadMode::Constant(0.0));
+        if s > 0 {
+            y = y.roll(&[-(s as i64), -(s as i64)], &[1, 2]);
+        }
+        let win = window_partition(y, m);
+        let qkv = blk.attn.qkv.forward(win);
+        let att = window_attention_burn(
+            qkv,
+            blk.attn.relative_position_bias_table.val(),
+            (s > 0).then(|| mask.clone()),
+            blk.attn.num_heads,
+            m,
+        );
+        let mut y = window_reverse(blk.attn.proj.forward(att), m, hp, wp);
+        if s > 0 {
+            y = y.roll(&[s as i64, s as i64], &[1, 2]);
+        }
+        let x = x + y.slice([0..b, 0..h, 0..w, 0..c]);
+        // The MLP as before this change (its GELU already went through the kernel).
+        let z = blk.mlp.forward(blk.norm2.forward(x.clone()));
+        x + z
+    };
+    let data = uniform(1, b * h * w * c, -1.0, 1.0);
+    let step = |kernel: bool| {
+        let x = Tensor::<4>::from_data(TensorData::new(data.clone(), [b, h, w, c]), &device)
+            .require_grad();
+        let t = Instant::now();
+        let mut y = x.clone();
+        for blk in &backbone.stages[0].blocks {
+            y = if kernel {
+                blk.forward(y, Some(mask.clone()))
+            } else {
+                generic(blk, y)
+            };
+        }
+        let _ = y.clone().sum().into_scalar::<f32>();
+        let fwd = t.elapsed().as_secs_f64();
+        let grads = (y.clone() * y).sum().backward();
+        let _ = x.grad(&grads).unwrap().into_data();
+        (fwd, t.elapsed().as_secs_f64() - fwd)
+    };
+    let (mut best_k, mut best_b) = ((f64::INFINITY, 0.0), (f64::INFINITY, 0.0));
+    for _ in 0..3 {
+        let k = step(true);
+        let g = step(false);
+        if k.0 + k.1 < best_k.0 + best_k.1 {
+            best_k = k;
+        }
+        if g.0 + g.1 < best_b.0 + best_b.1 {
+            best_b = g;
+        }
+    }
+    println!(
+        "stage-0 blocks: kernels forward {:.0} ms + backward {:.0} ms; burn forward {:.0} ms + backward {:.0} ms",
+        best_k.0 * 1e3,
+        best_k.1 * 1e3,
+        best_b.0 * 1e3,
+        best_b.1 * 1e3
+    );
+}

@@ -1,4 +1,4 @@
-//! CPU kernels for the two operations that burn's generic compositions make slow on the Flex
+//! CPU kernels for the operations that burn's generic compositions make slow on the Flex
 //! backend, as burn backend extensions with their own backward passes:
 //!
 //! - [`deform`]: the multi-scale deformable-attention core (bilinear sampling, weighting and the
@@ -6,17 +6,22 @@
 //!   corner through int64 index tensors and scatters them back in the backward pass);
 //! - [`conv`]: the weight gradient of a 2-D convolution (burn's default computes it as a
 //!   convolution with the output gradient as kernel, which on Flex runs the im2col of a
-//!   `Ho×Wo` kernel on one thread).
+//!   `Ho×Wo` kernel on one thread);
+//! - [`attention`], [`layer_norm`], [`windows`]: Swin's window attention, LayerNorm and window
+//!   shuffles (pad + shift + partition and back), each one pass instead of a chain of tensors.
 //!
-//! Both are deterministic: work is split into fixed pieces whose partial results are summed in
+//! All are deterministic: work is split into fixed pieces whose partial results are summed in
 //! a fixed order, so results do not depend on the thread count. On other devices (a GPU) the
 //! model uses burn's generic operations, so the same model code runs everywhere.
 
+pub mod attention;
 pub mod conv;
 pub mod deform;
+pub mod layer_norm;
 pub mod norm;
 pub mod pointwise;
 pub mod resize;
+pub mod windows;
 
 use burn::backend::DispatchDevice;
 use burn::tensor::Device;

@@ -3,6 +3,7 @@
 //! points.
 
 use crate::deform::MsDeformAttn;
+use crate::kernels::layer_norm::layer_norm;
 use burn::module::Module;
 use burn::nn::{LayerNorm, Linear};
 use burn::tensor::activation::relu;
@@ -42,9 +43,9 @@ impl EncoderLayer {
             src.clone(),
             spatial_shapes,
         );
-        let x = self.norm1.forward(src + attn);
+        let x = layer_norm(&self.norm1, src + attn);
         let ffn = self.linear2.forward(relu(self.linear1.forward(x.clone())));
-        self.norm2.forward(x + ffn)
+        layer_norm(&self.norm2, x + ffn)
     }
 }
 

@@ -16,6 +16,7 @@ use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::{Initializer, LayerNorm, LayerNormConfig, Linear, LinearConfig};
 use burn::tensor::activation::softmax;
 
+use crate::kernels::layer_norm::layer_norm as layer_norm_kernel;
 use crate::kernels::pointwise::{activate, Activation};
 use burn::tensor::ops::PadMode;
 use burn::tensor::{Device, Int, Tensor, TensorData};
@@ -62,7 +63,7 @@ impl PatchEmbed {
             x
         };
         let x = crate::kernels::conv::conv2d(&self.proj, x).permute([0, 2, 3, 1]);
-        self.norm.forward(x)
+        layer_norm_kernel(&self.norm, x)
     }
 }
 
@@ -125,6 +126,16 @@ impl WindowAttention {
         let [bn, n, c] = x.dims();
         let h = self.num_heads;
         let d = c / h;
+        if crate::kernels::is_flex(&x.device()) {
+            let out = crate::kernels::attention::window_attention(
+                self.qkv.forward(x),
+                self.relative_position_bias_table.val(),
+                mask,
+                h,
+                self.window_size,
+            );
+            return self.proj.forward(out);
+        }
         let qkv = self
             .qkv
             .forward(x)
@@ -190,7 +201,7 @@ impl SwinBlock {
     /// - returns `[batch, H, W, C]`
     pub fn forward(&self, x: Tensor<4>, mask: Option<Tensor<3>>) -> Tensor<4> {
         let x = x.clone() + self.attention_branch(x, mask);
-        let z = self.mlp.forward(self.norm2.forward(x.clone()));
+        let z = self.mlp.forward(layer_norm_kernel(&self.norm2, x.clone()));
         x + z
     }
 
@@ -207,11 +218,17 @@ impl SwinBlock {
         let m = self.attn.window_size;
         let (pb, pr) = ((m - h % m) % m, (m - w % m) % m);
         let (hp, wp) = (h + pb, w + pr);
-        let mut y = self.norm1.forward(x);
+        let s = self.shift;
+        if crate::kernels::is_flex(&x.device()) {
+            let y = layer_norm_kernel(&self.norm1, x);
+            let windows = crate::kernels::windows::window_gather(y, m, s);
+            let windows = self.attn.forward(windows, if s > 0 { mask } else { None });
+            return crate::kernels::windows::window_scatter(windows, m, s, h, w);
+        }
+        let mut y = layer_norm_kernel(&self.norm1, x);
         if pb > 0 || pr > 0 {
             y = y.pad([(0, pb), (0, pr), (0, 0)], PadMode::Constant(0.0));
         }
-        let s = self.shift;
         if s > 0 {
             y = y.roll(&[-(s as i64), -(s as i64)], &[1, 2]);
         }
@@ -290,7 +307,7 @@ impl PatchMerging {
             .reshape([b, h2, 2, w2, 2, c])
             .permute([0, 1, 3, 4, 2, 5])
             .reshape([b, h2, w2, 4 * c]);
-        self.reduction.forward(self.norm.forward(x))
+        self.reduction.forward(layer_norm_kernel(&self.norm, x))
     }
 }
 
@@ -384,7 +401,7 @@ impl SwinBackbone {
         let mut outs = Vec::with_capacity(self.stages.len());
         for (i, stage) in self.stages.iter().enumerate() {
             x = stage.forward(x);
-            outs.push(self.out_norms[i].forward(x.clone()).permute([0, 3, 1, 2]));
+            outs.push(layer_norm_kernel(&self.out_norms[i], x.clone()).permute([0, 3, 1, 2]));
             if let Some(merge) = self.merges.get(i) {
                 x = merge.forward(x);
             }
