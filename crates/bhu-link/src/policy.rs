@@ -103,6 +103,9 @@ pub fn evaluate_precoders(
     })
 }
 
+/// Complex values as separate real and imaginary parts (re, im).
+type SplitComplex = (Vec<f64>, Vec<f64>);
+
 /// The max latency max_u D_u/(R_u·B) of a few codeword combinations of one set of selected UAVs
 /// (a candidate list, e.g. a generative policy's samples), equal to
 /// [`evaluate_precoders`]`(..).max_latency_s()` and far cheaper per combination.
@@ -110,7 +113,10 @@ pub fn evaluate_precoders(
 /// With h_{u,c}(e) = H_u(e)·w_c/σ and A(e) = I + H_effᴴH_eff/σ², R_u = (1/E) Σ_e log₂ max(1,
 /// 1/[A(e)⁻¹]_uu) (the MMSE closed form of `mimo::mmse_sinr`). Each UAV's columns are computed
 /// once per distinct codeword; a combination then costs one n×n Gram matrix and its LDLᴴ per
-/// resource element, in buffers reused across calls.
+/// resource element, in buffers reused across calls. Every buffer is laid out with the resource
+/// element innermost (re / im apart), so each step runs across REs in SIMD lanes while every
+/// RE sees the same operations in the same order as a scalar pass (the results do not depend
+/// on the lane width).
 pub struct LatencyScorer<'a> {
     channel: &'a UplinkChannel,
     codebook: &'a Codebook,
@@ -118,11 +124,20 @@ pub struct LatencyScorer<'a> {
     bits: Vec<f64>,
     inv_sigma: f64,
     bandwidth_hz: f64,
-    /// `[j][codeword]` → h_{u_j,c}(e) for every resource element, `[E][rx]`.
-    cols: Vec<Vec<Option<Vec<C64>>>>,
-    gram: Vec<C64>,
-    inv_l: Vec<C64>,
+    /// `[j]` → H_{u_j}(e), `[rx·tx][E]`, built on first use.
+    h: Vec<Option<SplitComplex>>,
+    /// `[j][codeword]` → h_{u_j,c}(e), `[rx][E]`.
+    cols: Vec<Vec<Option<SplitComplex>>>,
+    /// A(e), then its LDLᴴ factor, `[n·n][E]` (lower triangle).
+    a_re: Vec<f64>,
+    a_im: Vec<f64>,
+    /// M(e) = L(e)⁻¹, `[n·n][E]`.
+    m_re: Vec<f64>,
+    m_im: Vec<f64>,
+    /// D(e), `[n][E]`.
     d: Vec<f64>,
+    /// log₂ max(1, 1/[A⁻¹]_uu), `[n][E]`.
+    logs: Vec<f64>,
 }
 
 impl<'a> LatencyScorer<'a> {
@@ -164,6 +179,7 @@ impl<'a> LatencyScorer<'a> {
             )));
         }
         let n = uavs.len();
+        let res = channel.resource_elements();
         Ok(Self {
             channel,
             codebook,
@@ -171,10 +187,14 @@ impl<'a> LatencyScorer<'a> {
             bits: bits.to_vec(),
             inv_sigma: 1.0 / noise_var.sqrt(),
             bandwidth_hz,
+            h: vec![None; n],
             cols: vec![vec![None; codebook.len()]; n],
-            gram: vec![C64::new(0.0, 0.0); n * n],
-            inv_l: vec![C64::new(0.0, 0.0); n * n],
-            d: vec![0.0; n],
+            a_re: vec![0.0; n * n * res],
+            a_im: vec![0.0; n * n * res],
+            m_re: vec![0.0; n * n * res],
+            m_im: vec![0.0; n * n * res],
+            d: vec![0.0; n * res],
+            logs: vec![0.0; n * res],
         })
     }
 
@@ -183,17 +203,30 @@ impl<'a> LatencyScorer<'a> {
             return;
         }
         let ch = self.channel;
-        let (rx, tx) = (ch.rx, ch.tx);
-        let w = &self.codebook.codewords[c].w;
-        let mut out = Vec::with_capacity(ch.resource_elements() * rx);
-        for e in 0..ch.resource_elements() {
-            let h = ch.matrix(self.uavs[j], e);
-            for r in 0..rx {
-                let v: C64 = (0..tx).map(|t| h[r * tx + t] * w[t]).sum();
-                out.push(v * self.inv_sigma);
+        let (rx, tx, res) = (ch.rx, ch.tx, ch.resource_elements());
+        let u = self.uavs[j];
+        let (hr, hi) = self.h[j].get_or_insert_with(|| {
+            let (mut hr, mut hi) = (vec![0.0; rx * tx * res], vec![0.0; rx * tx * res]);
+            for e in 0..res {
+                for (q, x) in ch.matrix(u, e).iter().enumerate() {
+                    hr[q * res + e] = x.re;
+                    hi[q * res + e] = x.im;
+                }
             }
-        }
-        self.cols[j][c] = Some(out);
+            (hr, hi)
+        });
+        let w = &self.codebook.codewords[c].w;
+        let (mut out_re, mut out_im) = (vec![0.0; rx * res], vec![0.0; rx * res]);
+        simd::columns(
+            [rx, tx, res],
+            hr,
+            hi,
+            w,
+            self.inv_sigma,
+            &mut out_re,
+            &mut out_im,
+        );
+        self.cols[j][c] = Some((out_re, out_im));
     }
 
     /// max_u D_u/(R_u·B) in seconds for one codeword per selected UAV.
@@ -214,69 +247,258 @@ impl<'a> LatencyScorer<'a> {
         for (j, &c) in codewords.iter().enumerate() {
             self.ensure_columns(j, c);
         }
-        let rx = self.channel.rx;
-        let res = self.channel.resource_elements();
-        let cols: Vec<&[C64]> = codewords
+        let (rx, res) = (self.channel.rx, self.channel.resource_elements());
+        let cols: Vec<(&[f64], &[f64])> = codewords
             .iter()
             .enumerate()
-            .map(|(j, &c)| self.cols[j][c].as_deref().unwrap_or(&[]))
+            .map(|(j, &c)| match &self.cols[j][c] {
+                Some((re, im)) => (re.as_slice(), im.as_slice()),
+                None => (&[][..], &[][..]),
+            })
             .collect();
-        let mut log_sum = vec![0.0; n];
-        let (a, m, d) = (&mut self.gram, &mut self.inv_l, &mut self.d);
-        for e in 0..res {
-            // A = I + HᴴH/σ² (lower triangle).
-            for i in 0..n {
-                let hi = &cols[i][e * rx..(e + 1) * rx];
-                for k in 0..=i {
-                    let hk = &cols[k][e * rx..(e + 1) * rx];
-                    let g: C64 = hi.iter().zip(hk).map(|(x, y)| x.conj() * y).sum();
-                    a[i * n + k] = g + if i == k { 1.0 } else { 0.0 };
-                }
-            }
-            // LDLᴴ in place: a[i][k] (k < i) becomes L_ik.
-            for i in 0..n {
-                let mut di = a[i * n + i].re;
-                for k in 0..i {
-                    di -= a[i * n + k].norm_sqr() * d[k];
-                }
-                if !(di.is_finite() && di > 0.0) {
-                    return Err(LinkError::NonFinite(
-                        "I + HᴴH/σ² is not positive definite".into(),
-                    ));
-                }
-                d[i] = di;
-                for r in i + 1..n {
-                    let mut v = a[r * n + i];
-                    for k in 0..i {
-                        v -= a[r * n + k] * a[i * n + k].conj() * d[k];
-                    }
-                    a[r * n + i] = v / di;
-                }
-            }
-            // M = L⁻¹ (unit lower triangular), then [A⁻¹]_uu = Σ_j |M_ju|²/d_j.
-            for i in 0..n {
-                m[i * n + i] = C64::new(1.0, 0.0);
-                for k in 0..i {
-                    let mut v = C64::new(0.0, 0.0);
-                    for l in k..i {
-                        v -= a[i * n + l] * m[l * n + k];
-                    }
-                    m[i * n + k] = v;
-                }
-            }
-            for (u, acc) in log_sum.iter_mut().enumerate() {
-                let inv: f64 = (u..n).map(|j| m[j * n + u].norm_sqr() / d[j]).sum();
-                *acc += (1.0 / inv).max(1.0).log2();
-            }
+        let ok = simd::mmse_logs(
+            [n, rx, res],
+            &cols,
+            [&mut self.a_re, &mut self.a_im],
+            [&mut self.m_re, &mut self.m_im],
+            &mut self.d,
+            &mut self.logs,
+        );
+        if !ok {
+            return Err(LinkError::NonFinite(
+                "I + HᴴH/σ² is not positive definite".into(),
+            ));
         }
         let mut worst: f64 = 0.0;
-        for (acc, &b) in log_sum.iter().zip(&self.bits) {
+        for (u, &b) in self.bits.iter().enumerate() {
+            // Summed over e in order, as a scalar pass does.
+            let mut acc = 0.0;
+            for &l in &self.logs[u * res..(u + 1) * res] {
+                acc += l;
+            }
             worst = worst.max(latency_s(b, acc / res as f64, self.bandwidth_hz));
         }
         if worst.is_nan() {
             return Err(LinkError::NonFinite("latency".into()));
         }
         Ok(worst)
+    }
+}
+
+/// The scorer's per-RE arithmetic on RE-innermost buffers: each function runs with AVX2 where
+/// the CPU has it (wider lanes, the same IEEE operations per RE, no FMA contraction).
+mod simd {
+    use crate::C64;
+
+    /// out[r][e] = (Σ_t H[r][t](e)·w_t)·(1/σ), the sum from zero in t order.
+    #[allow(clippy::too_many_arguments)]
+    pub(super) fn columns(
+        shape: [usize; 3],
+        hr: &[f64],
+        hi: &[f64],
+        w: &[C64],
+        inv_sigma: f64,
+        out_re: &mut [f64],
+        out_im: &mut [f64],
+    ) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: AVX2 is present.
+            return unsafe { columns_avx2(shape, hr, hi, w, inv_sigma, out_re, out_im) };
+        }
+        columns_body(shape, hr, hi, w, inv_sigma, out_re, out_im)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn columns_avx2(
+        shape: [usize; 3],
+        hr: &[f64],
+        hi: &[f64],
+        w: &[C64],
+        inv_sigma: f64,
+        out_re: &mut [f64],
+        out_im: &mut [f64],
+    ) {
+        columns_body(shape, hr, hi, w, inv_sigma, out_re, out_im)
+    }
+
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn columns_body(
+        [rx, tx, res]: [usize; 3],
+        hr: &[f64],
+        hi: &[f64],
+        w: &[C64],
+        inv_sigma: f64,
+        out_re: &mut [f64],
+        out_im: &mut [f64],
+    ) {
+        for r in 0..rx {
+            let ore = &mut out_re[r * res..(r + 1) * res];
+            let oim = &mut out_im[r * res..(r + 1) * res];
+            ore.fill(0.0);
+            oim.fill(0.0);
+            for (t, wt) in w.iter().enumerate().take(tx) {
+                let q = (r * tx + t) * res;
+                let (xr, xi) = (&hr[q..q + res], &hi[q..q + res]);
+                for e in 0..res {
+                    // (a + bi)(c + di) as num-complex multiplies.
+                    let pr = xr[e] * wt.re - xi[e] * wt.im;
+                    let pi = xr[e] * wt.im + xi[e] * wt.re;
+                    ore[e] += pr;
+                    oim[e] += pi;
+                }
+            }
+            for e in 0..res {
+                ore[e] *= inv_sigma;
+                oim[e] *= inv_sigma;
+            }
+        }
+    }
+
+    /// Per RE: A = I + HᴴH/σ² (lower triangle), its LDLᴴ in place, M = L⁻¹, and
+    /// logs[u][e] = log₂ max(1, 1/[A⁻¹]_uu), [A⁻¹]_uu = Σ_j |M_ju|²/d_j. False when some A(e)
+    /// is not positive definite.
+    pub(super) fn mmse_logs(
+        shape: [usize; 3],
+        cols: &[(&[f64], &[f64])],
+        a: [&mut [f64]; 2],
+        m: [&mut [f64]; 2],
+        d: &mut [f64],
+        logs: &mut [f64],
+    ) -> bool {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: AVX2 is present.
+            return unsafe { mmse_logs_avx2(shape, cols, a, m, d, logs) };
+        }
+        mmse_logs_body(shape, cols, a, m, d, logs)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn mmse_logs_avx2(
+        shape: [usize; 3],
+        cols: &[(&[f64], &[f64])],
+        a: [&mut [f64]; 2],
+        m: [&mut [f64]; 2],
+        d: &mut [f64],
+        logs: &mut [f64],
+    ) -> bool {
+        mmse_logs_body(shape, cols, a, m, d, logs)
+    }
+
+    #[inline(always)]
+    fn mmse_logs_body(
+        [n, rx, res]: [usize; 3],
+        cols: &[(&[f64], &[f64])],
+        [a_re, a_im]: [&mut [f64]; 2],
+        [m_re, m_im]: [&mut [f64]; 2],
+        d: &mut [f64],
+        logs: &mut [f64],
+    ) -> bool {
+        let row = |idx: usize| idx * res..(idx + 1) * res;
+        // A = I + HᴴH/σ²: a[i][k] = Σ_r conj(h_i[r])·h_k[r] (from zero, r order), + 1 or + 0.
+        for i in 0..n {
+            for k in 0..=i {
+                let (gr, gi) = (&mut a_re[row(i * n + k)], &mut a_im[row(i * n + k)]);
+                gr.fill(0.0);
+                gi.fill(0.0);
+                for r in 0..rx {
+                    let (xr, xi) = (
+                        &cols[i].0[r * res..(r + 1) * res],
+                        &cols[i].1[r * res..(r + 1) * res],
+                    );
+                    let (yr, yi) = (
+                        &cols[k].0[r * res..(r + 1) * res],
+                        &cols[k].1[r * res..(r + 1) * res],
+                    );
+                    for e in 0..res {
+                        // conj(x)·y as num-complex multiplies (conj negates the imaginary part).
+                        let (cr, ci) = (xr[e], -xi[e]);
+                        gr[e] += cr * yr[e] - ci * yi[e];
+                        gi[e] += cr * yi[e] + ci * yr[e];
+                    }
+                }
+                let one = if i == k { 1.0 } else { 0.0 };
+                gr.iter_mut().for_each(|g| *g += one);
+            }
+        }
+        // LDLᴴ in place: a[r][i] (i < r) becomes L_ri.
+        let mut ok = true;
+        for i in 0..n {
+            let mut di: Vec<f64> = a_re[row(i * n + i)].to_vec();
+            for k in 0..i {
+                let (ar, ai, dk) = (&a_re[row(i * n + k)], &a_im[row(i * n + k)], &d[row(k)]);
+                for e in 0..res {
+                    di[e] -= (ar[e] * ar[e] + ai[e] * ai[e]) * dk[e];
+                }
+            }
+            ok &= di.iter().all(|&x| x.is_finite() && x > 0.0);
+            d[row(i)].copy_from_slice(&di);
+            for r in i + 1..n {
+                let mut vr: Vec<f64> = a_re[row(r * n + i)].to_vec();
+                let mut vi: Vec<f64> = a_im[row(r * n + i)].to_vec();
+                for k in 0..i {
+                    let (pr_, pi_) = (&a_re[row(r * n + k)], &a_im[row(r * n + k)]);
+                    let (qr, qi) = (&a_re[row(i * n + k)], &a_im[row(i * n + k)]);
+                    let dk = &d[row(k)];
+                    for e in 0..res {
+                        // (a_rk·conj(a_ik))·d_k as num-complex multiplies.
+                        let (br, bi) = (qr[e], -qi[e]);
+                        let tr = pr_[e] * br - pi_[e] * bi;
+                        let ti = pr_[e] * bi + pi_[e] * br;
+                        vr[e] -= tr * dk[e];
+                        vi[e] -= ti * dk[e];
+                    }
+                }
+                for e in 0..res {
+                    vr[e] /= di[e];
+                    vi[e] /= di[e];
+                }
+                a_re[row(r * n + i)].copy_from_slice(&vr);
+                a_im[row(r * n + i)].copy_from_slice(&vi);
+            }
+        }
+        if !ok {
+            return false;
+        }
+        // M = L⁻¹ (unit lower triangular): m[i][k] = −Σ_{l=k}^{i−1} L_il·m[l][k], from zero.
+        for i in 0..n {
+            m_re[row(i * n + i)].fill(1.0);
+            m_im[row(i * n + i)].fill(0.0);
+            for k in 0..i {
+                let (mut vr, mut vi) = (vec![0.0; res], vec![0.0; res]);
+                for l in k..i {
+                    let (lr, li) = (&a_re[row(i * n + l)], &a_im[row(i * n + l)]);
+                    let (xr, xi) = (&m_re[row(l * n + k)], &m_im[row(l * n + k)]);
+                    for e in 0..res {
+                        vr[e] -= lr[e] * xr[e] - li[e] * xi[e];
+                        vi[e] -= lr[e] * xi[e] + li[e] * xr[e];
+                    }
+                }
+                m_re[row(i * n + k)].copy_from_slice(&vr);
+                m_im[row(i * n + k)].copy_from_slice(&vi);
+            }
+        }
+        // [A⁻¹]_uu = Σ_{j ≥ u} |M_ju|²/d_j (from zero, j order), then the log.
+        let mut inv = vec![0.0; res];
+        for u in 0..n {
+            inv.fill(0.0);
+            for j in u..n {
+                let (xr, xi) = (&m_re[row(j * n + u)], &m_im[row(j * n + u)]);
+                let dj = &d[row(j)];
+                for e in 0..res {
+                    inv[e] += (xr[e] * xr[e] + xi[e] * xi[e]) / dj[e];
+                }
+            }
+            for (l, &v) in logs[row(u)].iter_mut().zip(&inv) {
+                *l = (1.0 / v).max(1.0).log2();
+            }
+        }
+        true
     }
 }
 
@@ -339,4 +561,116 @@ pub fn link_policies(
         ("single-best", eval(&singles)?),
         ("fixed-0", eval(&vec![0; n])?),
     ])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    /// The scorer's former scalar pass (per RE: Gram, LDLᴴ, L⁻¹), kept as the reference the
+    /// RE-innermost one must match bit for bit.
+    #[allow(clippy::too_many_arguments)]
+    fn scalar_max_latency(
+        ch: &UplinkChannel,
+        cb: &Codebook,
+        uavs: &[usize],
+        codewords: &[usize],
+        bits: &[f64],
+        noise_var: f64,
+        bandwidth_hz: f64,
+    ) -> f64 {
+        let (n, rx, tx, res) = (uavs.len(), ch.rx, ch.tx, ch.resource_elements());
+        let inv_sigma = 1.0 / noise_var.sqrt();
+        let cols: Vec<Vec<C64>> = uavs
+            .iter()
+            .zip(codewords)
+            .map(|(&u, &c)| {
+                let w = &cb.codewords[c].w;
+                let mut out = Vec::new();
+                for e in 0..res {
+                    let h = ch.matrix(u, e);
+                    for r in 0..rx {
+                        let v: C64 = (0..tx).map(|t| h[r * tx + t] * w[t]).sum();
+                        out.push(v * inv_sigma);
+                    }
+                }
+                out
+            })
+            .collect();
+        let mut log_sum = vec![0.0; n];
+        let (mut a, mut m, mut d) = (
+            vec![C64::new(0.0, 0.0); n * n],
+            vec![C64::new(0.0, 0.0); n * n],
+            vec![0.0; n],
+        );
+        for e in 0..res {
+            for i in 0..n {
+                let hi = &cols[i][e * rx..(e + 1) * rx];
+                for k in 0..=i {
+                    let hk = &cols[k][e * rx..(e + 1) * rx];
+                    let g: C64 = hi.iter().zip(hk).map(|(x, y)| x.conj() * y).sum();
+                    a[i * n + k] = g + if i == k { 1.0 } else { 0.0 };
+                }
+            }
+            for i in 0..n {
+                let mut di = a[i * n + i].re;
+                for k in 0..i {
+                    di -= a[i * n + k].norm_sqr() * d[k];
+                }
+                assert!(di.is_finite() && di > 0.0);
+                d[i] = di;
+                for r in i + 1..n {
+                    let mut v = a[r * n + i];
+                    for k in 0..i {
+                        v -= a[r * n + k] * a[i * n + k].conj() * d[k];
+                    }
+                    a[r * n + i] = v / di;
+                }
+            }
+            for i in 0..n {
+                m[i * n + i] = C64::new(1.0, 0.0);
+                for k in 0..i {
+                    let mut v = C64::new(0.0, 0.0);
+                    for l in k..i {
+                        v -= a[i * n + l] * m[l * n + k];
+                    }
+                    m[i * n + k] = v;
+                }
+            }
+            for (u, acc) in log_sum.iter_mut().enumerate() {
+                let inv: f64 = (u..n).map(|j| m[j * n + u].norm_sqr() / d[j]).sum();
+                *acc += (1.0 / inv).max(1.0).log2();
+            }
+        }
+        let mut worst: f64 = 0.0;
+        for (acc, &b) in log_sum.iter().zip(bits) {
+            worst = worst.max(latency_s(b, acc / res as f64, bandwidth_hz));
+        }
+        worst
+    }
+
+    #[test]
+    fn scorer_equals_the_scalar_pass_bit_for_bit() {
+        let cb = Codebook::for_ports(4).unwrap();
+        for seed in 0..6u64 {
+            let mut rng = rand_chacha::ChaCha20Rng::seed_from_u64(seed);
+            // 4 UAVs, 13 REs (not a lane multiple), 8 × 4 antennas.
+            let data = (0..4 * 13 * 8 * 4)
+                .map(|_| C64::new(rng.gen::<f64>() - 0.5, rng.gen::<f64>() - 0.5))
+                .collect();
+            let ch = UplinkChannel::new([4, 13, 1, 8, 4], data).unwrap();
+            let n = 1 + seed as usize % 4;
+            let uavs: Vec<usize> = (0..4).rev().take(n).collect();
+            let bits: Vec<f64> = (0..n).map(|i| 1e5 * (1.0 + i as f64)).collect();
+            let noise = rng.gen_range(0.01..2.0);
+            let mut scorer = LatencyScorer::new(&ch, &cb, &uavs, &bits, noise, 1.08e6).unwrap();
+            for _ in 0..20 {
+                let cw: Vec<usize> = (0..n).map(|_| rng.gen_range(0..cb.len())).collect();
+                let got = scorer.max_latency_s(&cw).unwrap();
+                let want = scalar_max_latency(&ch, &cb, &uavs, &cw, &bits, noise, 1.08e6);
+                assert_eq!(got.to_bits(), want.to_bits(), "seed {seed}, {cw:?}");
+            }
+        }
+    }
 }

@@ -2,10 +2,13 @@
 //! the optimizer's default link (4 UAVs, 72 subcarriers, CSI of one symbol, 32 codewords) and the
 //! default networks:
 //!
-//! - `q_forward`: the Q-network over the 255 joint actions for one state;
+//! - `q_forward`: the Q-network over the 255 joint actions for one state (the decision's host
+//!   copy of θ_Q; `q_forward_burn`: through burn, training's path);
 //! - `ddim_precoders`: D = 10 DDIM steps of the denoiser for one action, a batch of
 //!   `ddim_candidates` = 16 samples, each projected to codewords and the lowest-latency one kept
 //!   (what the agent runs instead of the search); `ddim_single`: one sample, no evaluation;
+//!   `ddim_k64_d4`, `ddim_k96_d3`: the frontier's settings; each `…_burn` twin runs the same
+//!   decision through burn's chain instead of the host copy;
 //! - `score_candidate`: the max latency of one candidate with a fresh `LatencyScorer` (its
 //!   columns and one Gram/LDLᴴ pass); `score_candidate_cached_columns`: a later candidate whose
 //!   codewords' columns are already computed (the Gram/LDLᴴ pass alone);
@@ -35,9 +38,25 @@ fn decision(c: &mut Criterion) {
     let mut g = c.benchmark_group("decision");
     g.sample_size(20).measurement_time(Duration::from_secs(4));
     g.bench_function("q_forward", |b| b.iter(|| black_box(agent.greedy(&state))));
+    g.bench_function("q_forward_burn", |b| {
+        b.iter(|| black_box(agent.greedy_burn(&state)))
+    });
     g.bench_function("ddim_precoders", |b| {
         b.iter(|| black_box(agent.precoders(&env, 0, full, 0)))
     });
+    g.bench_function("ddim_precoders_burn", |b| {
+        b.iter(|| black_box(agent.precoders_burn(&env, 0, full, 0)))
+    });
+    for (k, d) in [(64, 4), (96, 3)] {
+        let mut a = Agent::new(&AgentConfig::default(), &env, &Device::flex()).expect("agent");
+        a.set_sampling(Some(k), Some(d)).expect("sampling");
+        g.bench_function(format!("ddim_k{k}_d{d}"), |b| {
+            b.iter(|| black_box(a.precoders(&env, 0, full, 0)))
+        });
+        g.bench_function(format!("ddim_k{k}_d{d}_burn"), |b| {
+            b.iter(|| black_box(a.precoders_burn(&env, 0, full, 0)))
+        });
+    }
     g.bench_function("ddim_single", |b| {
         b.iter(|| black_box(agent.precoders_with(&env, 0, full, 0, 1)))
     });

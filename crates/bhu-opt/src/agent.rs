@@ -46,7 +46,7 @@ use bhu_perception::checkpoint::{load_safetensors, renumber_params, save_safeten
 use crate::action::ActionSpace;
 use crate::ddim::{BetaSchedule, Schedule};
 use crate::env::{EnvConfig, Environment};
-use crate::nets::{time_embedding, Critic, Denoiser, NetsConfig, QNet};
+use crate::nets::{time_embedding, Critic, Denoiser, HostDenoiser, HostMlp, NetsConfig, QNet};
 use crate::{io_err, OptError};
 
 /// What conditions the denoiser.
@@ -376,6 +376,19 @@ pub struct Agent {
     pub dims: AgentDims,
     /// Device.
     pub device: Device,
+    /// Host copies of θ_Q and θ_d for decisions, built on first use; training drops them
+    /// whenever it changes the weights ([`Agent::weights_changed`]).
+    host: std::sync::OnceLock<HostNets>,
+}
+
+/// Host (non-burn) copies of θ_Q and θ_d: a decision's batches are small, so burn's per-op
+/// overhead would dominate; these run the same layers as plain single-threaded GEMMs.
+#[derive(Clone, Debug, PartialEq)]
+pub struct HostNets {
+    /// θ_Q.
+    pub q: HostMlp,
+    /// θ_d.
+    pub denoiser: HostDenoiser,
 }
 
 /// One row of metrics.csv.
@@ -482,10 +495,21 @@ pub fn project(codebook: &Codebook, w: &[f32], uavs: &[usize]) -> Vec<usize> {
             let v: Vec<C64> = (0..p)
                 .map(|i| C64::new(w[u * 2 * p + i] as f64, w[u * 2 * p + p + i] as f64))
                 .collect();
+            // |w̄ᴴc|² first (no hypot per codeword); |·| (what decides, first on ties) only for
+            // the codewords within rounding of the largest, so the choice is the same.
+            let ips: Vec<C64> = codebook
+                .codewords
+                .iter()
+                .map(|c| v.iter().zip(&c.w).map(|(a, b)| a.conj() * b).sum())
+                .collect();
+            let top = ips
+                .iter()
+                .map(|ip| ip.norm_sqr())
+                .fold(f64::NEG_INFINITY, |m, x| if x > m { x } else { m });
+            let near = top * (1.0 - 1e-9);
             let mut best = (0usize, f64::NEG_INFINITY);
-            for (ci, c) in codebook.codewords.iter().enumerate() {
-                let ip: C64 = v.iter().zip(&c.w).map(|(a, b)| a.conj() * b).sum();
-                if ip.norm() > best.1 {
+            for (ci, ip) in ips.iter().enumerate() {
+                if ip.norm_sqr() >= near && ip.norm() > best.1 {
                     best = (ci, ip.norm());
                 }
             }
@@ -559,11 +583,37 @@ impl Agent {
             config: config.clone(),
             dims,
             device: device.clone(),
+            host: std::sync::OnceLock::new(),
         })
     }
 
-    /// Q-values of a batch of states `[B, actions]` (host).
+    /// The host copies of the networks (built from the current weights on first use).
+    pub fn host(&self) -> &HostNets {
+        self.host.get_or_init(|| HostNets {
+            q: HostMlp::from_mlp(&self.q.mlp),
+            denoiser: HostDenoiser::from_denoiser(
+                &self.denoiser,
+                self.dims.precoder,
+                self.config.nets.time_embedding,
+            ),
+        })
+    }
+
+    /// Drops the host copies: call after changing `q` or `denoiser` in place.
+    pub fn weights_changed(&mut self) {
+        self.host = std::sync::OnceLock::new();
+    }
+
+    /// Q-values of a batch of states `[B, actions]` (the host copy of θ_Q).
     pub fn q_values(&self, states: &[Vec<f32>]) -> Vec<Vec<f32>> {
+        let b = states.len();
+        let flat: Vec<f32> = states.iter().flatten().copied().collect();
+        let q = self.host().q.forward(&flat, b);
+        q.chunks(self.dims.actions).map(|c| c.to_vec()).collect()
+    }
+
+    /// [`Agent::q_values`] through burn (training's path).
+    pub fn q_values_burn(&self, states: &[Vec<f32>]) -> Vec<Vec<f32>> {
         let b = states.len();
         let flat: Vec<f32> = states.iter().flatten().copied().collect();
         let q = to_vec(
@@ -576,6 +626,11 @@ impl Agent {
     /// The greedy action of a state.
     pub fn greedy(&self, state: &[f32]) -> usize {
         argmax(&self.q_values(&[state.to_vec()])[0])
+    }
+
+    /// [`Agent::greedy`] through burn (training's path).
+    pub fn greedy_burn(&self, state: &[f32]) -> usize {
+        argmax(&self.q_values_burn(&[state.to_vec()])[0])
     }
 
     /// DDIM generation (η = 0) of w̄₀ for a batch of conditions from noise `w_t` `[B, dim]`.
@@ -620,6 +675,33 @@ impl Agent {
                 .ddim_coefficients(tau, prev)
                 .expect("valid step");
             w = hat * c0 + w * ct;
+        }
+        w
+    }
+
+    /// The D-step chain (eq. `DDIM trajectory`, η = 0) of `rows` samples w_t `[rows, dim]`
+    /// sharing one condition row, on the host copy of θ_d: equal to [`Agent::generate`] up to
+    /// float rounding. c·W_c + b is computed once per chain, emb(τ)·W_emb once per step.
+    pub fn generate_host(&self, cond: &[f32], mut w: Vec<f32>, rows: usize) -> Vec<f32> {
+        let host = &self.host().denoiser;
+        let taus = self
+            .schedule
+            .ddim_taus(self.config.ddim_steps)
+            .expect("validated D");
+        let cterm = host.condition_term(cond);
+        for i in (0..taus.len()).rev() {
+            let (tau, prev) = (taus[i], if i == 0 { 0 } else { taus[i - 1] });
+            let emb = time_embedding(&[tau], self.schedule.steps, self.config.nets.time_embedding);
+            let hat = host.forward_stepped(&w, rows, &host.step_term(&cterm, &emb));
+            let (c0, ct) = self
+                .schedule
+                .ddim_coefficients(tau, prev)
+                .expect("valid step");
+            // The f32 scalars burn's `hat * c0 + w * ct` uses.
+            let (c0, ct) = (c0 as f32, ct as f32);
+            for (x, h) in w.iter_mut().zip(&hat) {
+                *x = h * c0 + *x * ct;
+            }
         }
         w
     }
@@ -673,7 +755,26 @@ impl Agent {
 
     /// The projected codewords of `candidates` DDIM samples (≥ 1) of an action on a frame, one
     /// batch. Sample i starts from row i of the seeded noise (row 0 is the single-sample draw's).
+    /// Runs on the host copy of θ_d ([`Agent::generate_host`]).
     pub fn candidates(
+        &self,
+        env: &Environment,
+        frame: usize,
+        action: usize,
+        noise_index: u64,
+        candidates: usize,
+    ) -> Vec<Vec<usize>> {
+        let k = candidates.max(1);
+        let c = condition(env, frame, action, self.config.condition);
+        let w = self.generate_host(&c, self.noise("ddim-decide", noise_index, k), k);
+        let a = env.space.action(action).expect("valid action");
+        w.chunks(self.dims.precoder)
+            .map(|sample| project(&env.codebook, sample, &a.uavs))
+            .collect()
+    }
+
+    /// [`Agent::candidates`] through burn's [`Agent::generate`] chain (training's path).
+    pub fn candidates_burn(
         &self,
         env: &Environment,
         frame: usize,
@@ -711,24 +812,22 @@ impl Agent {
         noise_index: u64,
         candidates: usize,
     ) -> Vec<usize> {
-        let mut all = self.candidates(env, frame, action, noise_index, candidates);
-        if all.len() == 1 {
-            return all.swap_remove(0);
-        }
-        let Ok(mut scorer) = env.latency_scorer(frame, action) else {
-            return all.swap_remove(0);
-        };
-        let mut best = (0, f64::INFINITY);
-        for (i, cw) in all.iter().enumerate() {
-            if all[..i].contains(cw) {
-                continue;
-            }
-            let latency = scorer.max_latency_s(cw).unwrap_or(f64::INFINITY);
-            if latency < best.1 {
-                best = (i, latency);
-            }
-        }
-        all.swap_remove(best.0)
+        let all = self.candidates(env, frame, action, noise_index, candidates);
+        best_candidate(env, frame, action, all)
+    }
+
+    /// [`Agent::precoders`] through burn (training's path: its rounding, hence its replay, is
+    /// the one the shipped runs were trained with).
+    pub fn precoders_burn(
+        &self,
+        env: &Environment,
+        frame: usize,
+        action: usize,
+        noise_index: u64,
+    ) -> Vec<usize> {
+        let k = self.config.ddim_candidates;
+        let all = self.candidates_burn(env, frame, action, noise_index, k);
+        best_candidate(env, frame, action, all)
     }
 
     /// Saves the networks and `state.json` into a run folder (optimiser states beside).
@@ -818,6 +917,33 @@ impl Agent {
         }
         Ok(())
     }
+}
+
+/// The candidate with the lowest max latency on the frame's CSI (the first one on ties; a single
+/// candidate skips the scoring).
+fn best_candidate(
+    env: &Environment,
+    frame: usize,
+    action: usize,
+    mut all: Vec<Vec<usize>>,
+) -> Vec<usize> {
+    if all.len() == 1 {
+        return all.swap_remove(0);
+    }
+    let Ok(mut scorer) = env.latency_scorer(frame, action) else {
+        return all.swap_remove(0);
+    };
+    let mut best = (0, f64::INFINITY);
+    for (i, cw) in all.iter().enumerate() {
+        if all[..i].contains(cw) {
+            continue;
+        }
+        let latency = scorer.max_latency_s(cw).unwrap_or(f64::INFINITY);
+        if latency < best.1 {
+            best = (i, latency);
+        }
+    }
+    all.swap_remove(best.0)
 }
 
 /// Index of the largest value (first on ties; NaN never wins).
@@ -954,10 +1080,10 @@ pub fn train(
         let action = if rng.gen::<f64>() < ac.epsilon(t_rl) {
             rng.gen_range(0..env.space.len())
         } else {
-            agent.greedy(&s)
+            agent.greedy_burn(&s)
         };
         // 3. DDIM precoders for this action, projected, and the reward.
-        let codewords = agent.precoders(env, frame, action, t as u64);
+        let codewords = agent.precoders_burn(env, frame, action, t as u64);
         let outcome = env.step(frame, action, &codewords)?;
         let lat_units = env
             .config
@@ -1175,7 +1301,9 @@ fn denoiser_step(
     let diff = (hat - tensor2(w0s, b, dim, dev)) * mask;
     let denom = masks.iter().sum::<f32>().max(1.0);
     let loss = diff.clone().mul(diff).sum().div_scalar(denom);
-    descend(opt, ac.denoiser_learning_rate, &mut agent.denoiser, loss)
+    let value = descend(opt, ac.denoiser_learning_rate, &mut agent.denoiser, loss);
+    agent.weights_changed();
+    value
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -1226,7 +1354,9 @@ fn critic_step(
     let dev1 = norms - 1.0;
     let penalty = dev1.clone().mul(dev1).mean().mul_scalar(0.1);
     let loss = penalty - value;
-    descend(d_opt, ac.denoiser_learning_rate, &mut agent.denoiser, loss)
+    let value = descend(d_opt, ac.denoiser_learning_rate, &mut agent.denoiser, loss);
+    agent.weights_changed();
+    value
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -1283,5 +1413,7 @@ fn q_step(
     let chosen = q.gather(1, idx);
     let err = chosen - tensor2(ys, b, 1, &dev);
     let loss = err.clone().mul(err).mean().mul_scalar(0.5);
-    descend(opt, ac.q_learning_rate, &mut agent.q, loss)
+    let value = descend(opt, ac.q_learning_rate, &mut agent.q, loss);
+    agent.weights_changed();
+    value
 }

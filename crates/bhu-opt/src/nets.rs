@@ -53,6 +53,220 @@ impl Mlp {
     }
 }
 
+/// A host copy of one [`Linear`]: plain `f32` weights, for decisions (burn's per-op overhead
+/// dominates on a decision's small batches).
+#[derive(Clone, Debug, PartialEq)]
+pub struct HostLinear {
+    /// Input width.
+    pub din: usize,
+    /// Output width.
+    pub dout: usize,
+    /// Row-major `[din, dout]` (burn's layout).
+    pub weight: Vec<f32>,
+    /// `[dout]` (zeros for a layer without bias).
+    pub bias: Vec<f32>,
+}
+
+impl HostLinear {
+    /// Copies a burn layer's weights.
+    pub fn from_linear(layer: &Linear) -> Self {
+        let w = layer.weight.val();
+        let [din, dout] = w.dims();
+        let weight = w.into_data().try_into_vec::<f32>().unwrap_or_default();
+        let bias = match &layer.bias {
+            Some(b) => b
+                .val()
+                .into_data()
+                .try_into_vec::<f32>()
+                .unwrap_or_default(),
+            None => vec![0.0; dout],
+        };
+        HostLinear {
+            din,
+            dout,
+            weight,
+            bias,
+        }
+    }
+}
+
+/// `dst[m × n] += lhs[m × k] · rhs[k × n]`, all row-major with the given row strides;
+/// single-threaded, so the result does not depend on the thread count.
+#[allow(clippy::too_many_arguments)]
+pub fn matmul_acc(
+    [m, n, k]: [usize; 3],
+    dst: &mut [f32],
+    dst_rs: usize,
+    lhs: &[f32],
+    lhs_rs: usize,
+    rhs: &[f32],
+    rhs_rs: usize,
+) {
+    if m == 0 || n == 0 || k == 0 {
+        return;
+    }
+    assert!(dst.len() >= (m - 1) * dst_rs + n, "dst too short");
+    assert!(lhs.len() >= (m - 1) * lhs_rs + k, "lhs too short");
+    assert!(rhs.len() >= (k - 1) * rhs_rs + n, "rhs too short");
+    // SAFETY: the asserts keep every (row, col) the strides address inside the slices.
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            dst.as_mut_ptr(),
+            1,
+            dst_rs as isize,
+            true,
+            lhs.as_ptr(),
+            1,
+            lhs_rs as isize,
+            rhs.as_ptr(),
+            1,
+            rhs_rs as isize,
+            1.0,
+            1.0,
+            false,
+            false,
+            false,
+            gemm::Parallelism::None,
+        );
+    }
+}
+
+/// `out[rows × l.dout] = x[rows × l.din]·W + b` (rows of `x` `x_rs` apart), then ReLU if `relu`.
+fn host_layer(l: &HostLinear, x: &[f32], x_rs: usize, rows: usize, relu: bool) -> Vec<f32> {
+    let mut out: Vec<f32> = Vec::with_capacity(rows * l.dout);
+    for _ in 0..rows {
+        out.extend_from_slice(&l.bias);
+    }
+    matmul_acc(
+        [rows, l.dout, l.din],
+        &mut out,
+        l.dout,
+        x,
+        x_rs,
+        &l.weight,
+        l.dout,
+    );
+    if relu {
+        out.iter_mut().for_each(|v| *v = v.max(0.0));
+    }
+    out
+}
+
+/// A host copy of an [`Mlp`] (same layers, ReLU after every one but the last).
+#[derive(Clone, Debug, PartialEq)]
+pub struct HostMlp {
+    /// The layers.
+    pub layers: Vec<HostLinear>,
+}
+
+impl HostMlp {
+    /// Copies a burn MLP's weights.
+    pub fn from_mlp(mlp: &Mlp) -> Self {
+        HostMlp {
+            layers: mlp.layers.iter().map(HostLinear::from_linear).collect(),
+        }
+    }
+
+    /// [`Mlp::forward`] on host rows: `x` `[rows, sizes[0]]` → `[rows, sizes[last]]`.
+    pub fn forward(&self, x: &[f32], rows: usize) -> Vec<f32> {
+        let n = self.layers.len();
+        let mut h = host_layer(&self.layers[0], x, self.layers[0].din, rows, n > 1);
+        for (i, l) in self.layers.iter().enumerate().skip(1) {
+            h = host_layer(l, &h, l.din, rows, i + 1 < n);
+        }
+        h
+    }
+}
+
+/// A host copy of a [`Denoiser`] for DDIM decisions.
+#[derive(Clone, Debug, PartialEq)]
+pub struct HostDenoiser {
+    /// The MLP over [w_τ, emb(τ), c].
+    pub mlp: HostMlp,
+    /// Precoder vector size.
+    pub dim: usize,
+    /// τ embedding width.
+    pub time_embedding: usize,
+}
+
+impl HostDenoiser {
+    /// Copies a burn denoiser's weights (`dim`, `time_embedding`: its input split).
+    pub fn from_denoiser(d: &Denoiser, dim: usize, time_embedding: usize) -> Self {
+        HostDenoiser {
+            mlp: HostMlp::from_mlp(&d.mlp),
+            dim,
+            time_embedding,
+        }
+    }
+
+    /// [`Denoiser::condition_term`] of one condition row: c·W_c + b, `[hidden₀]`.
+    pub fn condition_term(&self, cond: &[f32]) -> Vec<f32> {
+        let first = &self.mlp.layers[0];
+        let c = cond.len();
+        let mut out = first.bias.clone();
+        let wc = &first.weight[(first.din - c) * first.dout..];
+        matmul_acc(
+            [1, first.dout, c],
+            &mut out,
+            first.dout,
+            cond,
+            c,
+            wc,
+            first.dout,
+        );
+        out
+    }
+
+    /// The first layer's bias row of one DDIM step: c·W_c + b (`cterm`) + emb(τ)·W_emb, shared
+    /// by every row of the batch (one τ per step).
+    pub fn step_term(&self, cterm: &[f32], emb: &[f32]) -> Vec<f32> {
+        let first = &self.mlp.layers[0];
+        let mut out = cterm.to_vec();
+        let we = &first.weight[self.dim * first.dout..];
+        matmul_acc(
+            [1, first.dout, self.time_embedding],
+            &mut out,
+            first.dout,
+            emb,
+            self.time_embedding,
+            we,
+            first.dout,
+        );
+        out
+    }
+
+    /// [`Denoiser::forward_conditioned`] of `rows` rows w_τ `[rows, dim]` sharing one
+    /// [`HostDenoiser::step_term`] → ŵ₀ `[rows, dim]`.
+    pub fn forward_stepped(&self, w_tau: &[f32], rows: usize, step_term: &[f32]) -> Vec<f32> {
+        let layers = &self.mlp.layers;
+        let first = &layers[0];
+        let mut h: Vec<f32> = Vec::with_capacity(rows * first.dout);
+        for _ in 0..rows {
+            h.extend_from_slice(step_term);
+        }
+        matmul_acc(
+            [rows, first.dout, self.dim],
+            &mut h,
+            first.dout,
+            w_tau,
+            self.dim,
+            &first.weight,
+            first.dout,
+        );
+        let n = layers.len();
+        if n > 1 {
+            h.iter_mut().for_each(|v| *v = v.max(0.0));
+        }
+        for (i, l) in layers.iter().enumerate().skip(1) {
+            h = host_layer(l, &h, l.din, rows, i + 1 < n);
+        }
+        h
+    }
+}
+
 /// Sizes of the networks (`[agent.nets]`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -292,5 +506,47 @@ mod tests {
         for (a, b) in full.iter().zip(&split) {
             assert!((a - b).abs() < 1e-5, "{a} vs {b}");
         }
+    }
+
+    /// |a − b| ≤ 1e-5·max(1, |b|): f32 GEMMs summing in another order.
+    fn close(got: &[f32], want: &[f32]) {
+        assert_eq!(got.len(), want.len());
+        for (a, b) in got.iter().zip(want) {
+            assert!((a - b).abs() <= 1e-5 * b.abs().max(1.0), "{a} vs {b}");
+        }
+    }
+
+    #[test]
+    fn host_copies_equal_burns_forward() {
+        let dev = Device::flex();
+        let mut rng = rand_chacha::ChaCha20Rng::seed_from_u64(11);
+        let cfg = NetsConfig::default();
+        let (dim, cond, rows) = (32, 408, 7);
+        let d = Denoiser::new(dim, cond, &cfg, &mut rng, &dev);
+        let q = QNet::new(420, 255, &cfg, &mut rng, &dev);
+        let mut v = |n: usize| -> Vec<f32> { (0..n).map(|_| rng.gen_range(-2.0..2.0)).collect() };
+        let t = |v: Vec<f32>, r: usize, c: usize| {
+            Tensor::<2>::from_data(TensorData::new(v, [r, c]), &dev)
+        };
+        let flat = |x: Tensor<2>| x.into_data().try_to_vec::<f32>().unwrap();
+        // θ_Q.
+        let states = v(3 * 420);
+        let hq = HostMlp::from_mlp(&q.mlp);
+        close(
+            &hq.forward(&states, 3),
+            &flat(q.forward(t(states.clone(), 3, 420))),
+        );
+        // θ_d: rows sharing one τ and one condition, as in a decision.
+        let (w, c) = (v(rows * dim), v(cond));
+        let emb = time_embedding(&[37], 100, cfg.time_embedding);
+        let hd = HostDenoiser::from_denoiser(&d, dim, cfg.time_embedding);
+        let got = hd.forward_stepped(&w, rows, &hd.step_term(&hd.condition_term(&c), &emb));
+        let rep = |x: &[f32]| -> Vec<f32> { (0..rows).flat_map(|_| x.iter().copied()).collect() };
+        let want = flat(d.forward(
+            t(w, rows, dim),
+            t(rep(&emb), rows, cfg.time_embedding),
+            t(rep(&c), rows, cond),
+        ));
+        close(&got, &want);
     }
 }
