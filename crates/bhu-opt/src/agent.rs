@@ -518,6 +518,14 @@ pub fn project(codebook: &Codebook, w: &[f32], uavs: &[usize]) -> Vec<usize> {
         .collect()
 }
 
+/// Each `[dim]` row of `w` (DDIM samples) projected to the action's codewords.
+fn project_samples(env: &Environment, action: usize, w: &[f32], dim: usize) -> Vec<Vec<usize>> {
+    let a = env.space.action(action).expect("valid action");
+    w.chunks(dim)
+        .map(|sample| project(&env.codebook, sample, &a.uavs))
+        .collect()
+}
+
 fn tensor2(v: Vec<f32>, rows: usize, cols: usize, device: &Device) -> Tensor<2> {
     Tensor::from_data(TensorData::new(v, [rows, cols]), device)
 }
@@ -767,10 +775,7 @@ impl Agent {
         let k = candidates.max(1);
         let c = condition(env, frame, action, self.config.condition);
         let w = self.generate_host(&c, self.noise("ddim-decide", noise_index, k), k);
-        let a = env.space.action(action).expect("valid action");
-        w.chunks(self.dims.precoder)
-            .map(|sample| project(&env.codebook, sample, &a.uavs))
-            .collect()
+        project_samples(env, action, &w, self.dims.precoder)
     }
 
     /// [`Agent::candidates`] through burn's [`Agent::generate`] chain (training's path).
@@ -796,10 +801,7 @@ impl Agent {
             &self.device,
         );
         let w = to_vec(self.sample_chain(w_t, c));
-        let a = env.space.action(action).expect("valid action");
-        w.chunks(self.dims.precoder)
-            .map(|sample| project(&env.codebook, sample, &a.uavs))
-            .collect()
+        project_samples(env, action, &w, self.dims.precoder)
     }
 
     /// [`Agent::precoders`] with `candidates` samples: the candidate with the lowest max latency
