@@ -923,7 +923,7 @@ impl Agent {
 
 /// The candidate with the lowest max latency on the frame's CSI (the first one on ties; a single
 /// candidate skips the scoring).
-fn best_candidate(
+pub fn best_candidate(
     env: &Environment,
     frame: usize,
     action: usize,
