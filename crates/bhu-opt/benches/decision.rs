@@ -7,8 +7,8 @@
 //! - `ddim_precoders`: D = 10 DDIM steps of the denoiser for one action, a batch of
 //!   `ddim_candidates` = 16 samples, each projected to codewords and the lowest-latency one kept
 //!   (what the agent runs instead of the search); `ddim_single`: one sample, no evaluation;
-//!   `ddim_k64_d4`, `ddim_k96_d3`: the frontier's settings; each `…_burn` twin runs the same
-//!   decision through burn's chain instead of the host copy;
+//!   `ddim_k64_d4`, `ddim_k96_d3`, `ddim_k96_d1`: the frontier's settings; each `…_burn` twin
+//!   runs the same decision through burn's chain instead of the host copy;
 //! - `score_candidate`: the max latency of one candidate with a fresh `LatencyScorer` (its
 //!   columns and one Gram/LDLᴴ pass); `score_candidate_cached_columns`: a later candidate whose
 //!   codewords' columns are already computed (the Gram/LDLᴴ pass alone);
@@ -47,7 +47,7 @@ fn decision(c: &mut Criterion) {
     g.bench_function("ddim_precoders_burn", |b| {
         b.iter(|| black_box(agent.precoders_burn(&env, 0, full, 0)))
     });
-    for (k, d) in [(64, 4), (96, 3)] {
+    for (k, d) in [(64, 4), (96, 3), (96, 1)] {
         let mut a = Agent::new(&AgentConfig::default(), &env, &Device::flex()).expect("agent");
         a.set_sampling(Some(k), Some(d)).expect("sampling");
         g.bench_function(format!("ddim_k{k}_d{d}"), |b| {
