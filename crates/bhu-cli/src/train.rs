@@ -97,34 +97,34 @@ pub struct EvalArgs {
     device: String,
 }
 
-/// The burn device of `--device`.
 /// Steps of the running mean drawn over the per-step training loss.
 const LOSS_SMOOTHING_STEPS: usize = 20;
 
+/// The burn device of `--device`; says on stderr which one runs.
 pub fn device_of(name: &str) -> Result<Device> {
-    match name {
-        "cpu" => Ok(Device::flex()),
-        "gpu" => gpu_device(),
+    let device = match name {
+        "cpu" => Device::flex(),
+        "gpu" => gpu_device()?,
         other => bail!("--device must be cpu or gpu, got {other:?}"),
+    };
+    match bhu_perception::GPU_BACKENDS.first() {
+        Some(backend) if name == "gpu" => eprintln!("device: gpu (burn's {backend} backend)"),
+        _ => eprintln!(
+            "device: cpu (burn's Flex backend with bhu's kernels, {} threads)",
+            rayon::current_num_threads()
+        ),
     }
+    Ok(device)
 }
 
-#[cfg(feature = "cuda")]
 fn gpu_device() -> Result<Device> {
-    Ok(Device::cuda(0))
-}
-
-#[cfg(all(feature = "gpu", not(feature = "cuda")))]
-fn gpu_device() -> Result<Device> {
-    Ok(Device::vulkan(Default::default()))
-}
-
-#[cfg(not(any(feature = "gpu", feature = "cuda")))]
-fn gpu_device() -> Result<Device> {
-    bail!(
-        "this bhu was built without GPU support: rebuild with `cargo build --release -p bhu \
-         --features gpu` (Vulkan) to use --device gpu"
-    )
+    bhu_perception::gpu_device().ok_or_else(|| {
+        anyhow!(
+            "this bhu was built without GPU support: rebuild with `cargo build --release -p bhu \
+             --features wgpu` (any Vulkan, Metal or DX12 GPU; `gpu` for Vulkan SPIR-V, `cuda` for \
+             CUDA) to use --device gpu"
+        )
+    })
 }
 
 struct Progress {
@@ -143,8 +143,14 @@ impl TrainObserver for Progress {
         bar.set_message(format!("epoch {}", s.epoch + 1));
         bar.set_position(s.step_in_epoch as u64);
         let line = format!(
-            "step {:>6}  loss {:>9.4}  seg {:>8.4}  flow {:>8.4}  |g| {:>8.3}",
-            s.global_step, s.loss, s.seg_loss, s.flow_loss, s.grad_norm
+            "step {:>6}  loss {:>9.4}  seg {:>8.4}  flow {:>8.4}  |g| {:>8.3}  host reads {} ({} values)",
+            s.global_step,
+            s.loss,
+            s.seg_loss,
+            s.flow_loss,
+            s.grad_norm,
+            s.transfers.reads,
+            s.transfers.values_read
         );
         // A log file (no terminal) gets the lines the hidden bar would print.
         if bar.is_hidden() {

@@ -217,7 +217,7 @@ fn train_then_eval_contract() {
             "gpu",
         ],
         dir.path(),
-        &["--features gpu"],
+        &["--features wgpu"],
     );
 }
 

@@ -156,10 +156,7 @@ impl GaussianInterp {
 
     /// The current σ_u, pixels.
     pub fn sigmas(&self) -> Vec<f32> {
-        self.log_sigma
-            .val()
-            .exp()
-            .into_data()
+        crate::transfers::read(self.log_sigma.val().exp())
             .convert::<f32>()
             .try_into_vec::<f32>()
             .unwrap_or_default()
@@ -278,8 +275,7 @@ impl GaussianInterp {
 
         // Holes exactly where bhu-sparse finds them (Σ g·m ≤ 0), filled by push–pull; kept
         // received pixels. Both are constants of the graph.
-        let den: Vec<f32> = den_masked
-            .into_data()
+        let den: Vec<f32> = crate::transfers::read(den_masked)
             .convert::<f32>()
             .try_into_vec::<f32>()
             .map_err(|e| InterpError::Shape(format!("reading Σ g·m: {e:?}")))?;

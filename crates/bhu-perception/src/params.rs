@@ -2,7 +2,7 @@
 //! parameter, but not the BatchNorm running statistics that burn visits like parameters.
 
 use burn::module::{Module, ModuleVisitor, Param};
-use burn::tensor::Tensor;
+use burn::tensor::{Bool, Tensor};
 
 /// How to read a parameter's size.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -32,22 +32,33 @@ pub fn parameter_count<M: Module>(module: &M, how: Count) -> usize {
 }
 
 /// The path (`backbone.layers.0.…`) of the first float tensor of `module` holding a NaN or an
-/// infinity, BatchNorm running statistics included; `None` when every value is finite.
+/// infinity, BatchNorm running statistics included; `None` when every value is finite. One
+/// device → host read for the whole module ([`crate::transfers`]).
 pub fn first_non_finite<M: Module>(module: &M) -> Option<String> {
-    let mut found = None;
+    let mut paths = Vec::new();
+    let mut flags = Vec::new();
     for_each_float(module, |path, param| {
-        if found.is_none() && !param.all_finite() {
-            found = Some(path.join("."));
-        }
+        paths.push(path.join("."));
+        flags.push(param.all_finite());
     });
-    found
+    if flags.is_empty() {
+        return None;
+    }
+    let finite = crate::transfers::read(Tensor::cat(flags, 0))
+        .try_to_vec::<bool>()
+        .unwrap_or_default();
+    // A read that fails to convert reports the first tensor rather than none.
+    (0..paths.len())
+        .find(|&i| !finite.get(i).copied().unwrap_or(false))
+        .map(|i| paths.swap_remove(i))
 }
 
 /// A float parameter of any rank, as the visits above read it.
 trait FloatParam {
     fn declared_elements(&self) -> usize;
     fn materialised_elements(&self) -> usize;
-    fn all_finite(&self) -> bool;
+    /// `[1]`: whether every value is finite (on the device; nothing is read).
+    fn all_finite(&self) -> Tensor<1, Bool>;
 }
 
 impl<const D: usize> FloatParam for Param<Tensor<D>> {
@@ -57,8 +68,8 @@ impl<const D: usize> FloatParam for Param<Tensor<D>> {
     fn materialised_elements(&self) -> usize {
         self.val().shape().num_elements()
     }
-    fn all_finite(&self) -> bool {
-        self.val().is_finite().all().into_scalar::<bool>()
+    fn all_finite(&self) -> Tensor<1, Bool> {
+        self.val().is_finite().all()
     }
 }
 

@@ -96,6 +96,8 @@ pub struct StepReport {
     pub flow_loss: f64,
     /// Gradient norm before clipping.
     pub grad_norm: f64,
+    /// Device → host reads of the step (forward, loss, clipping, the parameter check).
+    pub transfers: crate::transfers::Transfers,
 }
 
 /// Progress callbacks (the CLI draws bars and plots).
@@ -175,16 +177,18 @@ pub fn epoch_order(n: usize, seed: u64, epoch: usize) -> Vec<usize> {
 }
 
 /// Scales all gradients by `min(1, max_norm / ‖g‖₂)` with ‖g‖₂ over every parameter together
-/// (PyTorch's `clip_grad_norm_`); returns ‖g‖₂ before clipping.
+/// (PyTorch's `clip_grad_norm_`); returns ‖g‖₂ before clipping. Each parameter's Σ g² is summed
+/// on the device; the sums come back in one read ([`crate::transfers`]) and add up in f64, in
+/// parameter order.
 pub fn clip_global_norm<M: Module>(module: &M, grads: &mut GradientsParams, max_norm: f64) -> f64 {
     struct SumSq<'a> {
         grads: &'a GradientsParams,
-        total: f64,
+        sums: Vec<Tensor<1>>,
     }
     impl ModuleVisitor for SumSq<'_> {
         fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
             if let Some(g) = self.grads.get::<D>(param.id) {
-                self.total += g.powi_scalar(2).sum().into_scalar::<f32>() as f64;
+                self.sums.push(g.powi_scalar(2).sum());
             }
         }
     }
@@ -199,9 +203,21 @@ pub fn clip_global_norm<M: Module>(module: &M, grads: &mut GradientsParams, max_
             }
         }
     }
-    let mut s = SumSq { grads, total: 0.0 };
+    let mut s = SumSq {
+        grads,
+        sums: Vec::new(),
+    };
     module.visit(&mut s);
-    let norm = s.total.sqrt();
+    let total: f64 = if s.sums.is_empty() {
+        0.0
+    } else {
+        crate::transfers::read(Tensor::cat(s.sums, 0))
+            .convert::<f32>()
+            .try_to_vec::<f32>()
+            .map(|v| v.iter().map(|&x| x as f64).sum())
+            .unwrap_or(f64::NAN)
+    };
+    let norm = total.sqrt();
     if norm > max_norm {
         let factor = max_norm / (norm + 1e-6);
         module.visit(&mut Scale { grads, factor });
@@ -395,6 +411,7 @@ pub fn train(
                 save_checkpoint(&paths, &model, &optim, &state)?;
                 return Ok(None);
             }
+            let transfers_before = crate::transfers::counts();
             let examples: Vec<Example> = order[step * bs..((step + 1) * bs).min(order.len())]
                 .iter()
                 .map(|&i| builder.build(&train_seqs[i]))
@@ -407,7 +424,19 @@ pub fn train(
                 .forward(&batch)
                 .map_err(|e| TrainError::Invalid(e.to_string()))?;
             let terms = model.loss(&out, &batch);
-            let loss_value = terms.total.clone().into_scalar::<f32>() as f64;
+            // The three loss values in one read.
+            let values = crate::transfers::read(Tensor::cat(
+                vec![
+                    terms.total.clone(),
+                    terms.segmentation.clone(),
+                    terms.flow.clone(),
+                ],
+                0,
+            ))
+            .convert::<f32>()
+            .try_to_vec::<f32>()
+            .unwrap_or_else(|_| vec![f32::NAN; 3]);
+            let (loss_value, seg, flow) = (values[0] as f64, values[1] as f64, values[2] as f64);
             let diverged = |why: String| {
                 TrainError::Invalid(diverged_message(
                     &why,
@@ -421,8 +450,6 @@ pub fn train(
             if !loss_value.is_finite() {
                 return Err(diverged(format!("the loss became {loss_value}")));
             }
-            let seg = terms.segmentation.clone().into_scalar::<f32>() as f64;
-            let flow = terms.flow.clone().into_scalar::<f32>() as f64;
             let mut grads = GradientsParams::from_grads(terms.total.backward(), &model);
             let grad_norm = clip_global_norm(&model, &mut grads, cfg.train.grad_clip_norm);
             if !grad_norm.is_finite() {
@@ -453,6 +480,7 @@ pub fn train(
                 seg_loss: seg,
                 flow_loss: flow,
                 grad_norm,
+                transfers: crate::transfers::counts() - transfers_before,
             });
             let every = cfg.train.checkpoint_every_steps;
             if every > 0 && state.global_step.is_multiple_of(every) {
