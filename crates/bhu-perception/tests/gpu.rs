@@ -278,8 +278,18 @@ fn importance_net_equals_the_cpu() {
     let (lg, sg, gg) = run(gpu().autodiff());
     assert_close("φ_RGB logits", &lc, &lg, FORWARD_TOL);
     assert_close("BCE loss", &sc, &sg, FORWARD_TOL);
+    assert_eq!(gc.len(), gg.len());
+    let mut compared = 0;
     for (k, (c, g)) in gc.iter().zip(&gg).enumerate() {
-        let (c, g) = (c.as_ref().unwrap(), g.as_ref().unwrap());
-        assert_close(&format!("φ_RGB gradient {k}"), c, g, GRAD_TOL);
+        match (c, g) {
+            (Some(c), Some(g)) => {
+                assert_close(&format!("φ_RGB gradient {k}"), c, g, GRAD_TOL);
+                compared += 1;
+            }
+            // BatchNorm's running statistics: parameters without gradients.
+            (None, None) => {}
+            _ => panic!("φ_RGB parameter {k} has a gradient on one device only"),
+        }
     }
+    assert!(compared >= 4, "{compared} gradients compared");
 }

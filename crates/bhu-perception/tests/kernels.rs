@@ -362,7 +362,7 @@ fn kernel_activations_match_burns_values_and_gradients() {
 
 #[test]
 fn kernel_bilinear_resize_matches_burns_values_and_gradients() {
-    use bhu_perception::kernels::resize::resize_bilinear;
+    use bhu_perception::kernels::resize::{resize_bilinear, resize_bilinear_matmul};
     use burn::tensor::module::interpolate;
     use burn::tensor::ops::{InterpolateMode, InterpolateOptions};
     // ×2 (the decoders' up-sampling), odd targets (the U-Net's skips), shrinking, size 1.
@@ -388,6 +388,11 @@ fn kernel_bilinear_resize_matches_burns_values_and_gradients() {
             let what = format!("case {idx} align_corners {align_corners}");
             assert_all_close(&ko, &bo, 1e-5, &format!("{what} output"));
             assert_all_close(&kg, &bg, 1e-5, &format!("{what} gradient"));
+            // The GPU path's two matrix products, run here on the CPU.
+            let (mo, mg) =
+                value_and_grad(&x, xs, |t| resize_bilinear_matmul(t, size, align_corners));
+            assert_all_close(&mo, &bo, 1e-5, &format!("{what} matmul output"));
+            assert_all_close(&mg, &bg, 1e-5, &format!("{what} matmul gradient"));
         }
     }
 }

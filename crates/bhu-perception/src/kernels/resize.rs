@@ -18,9 +18,7 @@ use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
 use burn::backend::flex::FlexTensor;
 use burn::backend::tensor::FloatTensor;
 use burn::backend::{backend_extension, Autodiff, Backend, Dispatch, Flex, TensorMetadata};
-use burn::tensor::module::interpolate;
-use burn::tensor::ops::{InterpolateMode, InterpolateOptions};
-use burn::tensor::Tensor;
+use burn::tensor::{Tensor, TensorData};
 use rayon::prelude::*;
 
 use super::{dims4, f32_data, flex_tensor};
@@ -173,20 +171,57 @@ where
     }
 }
 
-/// Bilinear resize of `x` (`[N, C, H, W]`) to `size`: the kernel on Flex devices, burn's
-/// `interpolate` elsewhere.
+/// Bilinear resize of `x` (`[N, C, H, W]`) to `size`: the kernel on Flex devices,
+/// [`resize_bilinear_matmul`] elsewhere.
 pub fn resize_bilinear(x: Tensor<4>, size: [usize; 2], align_corners: bool) -> Tensor<4> {
     if !super::is_flex(&x.device()) {
-        return interpolate(
-            x,
-            InterpolateOptions::new(InterpolateMode::Bilinear)
-                .with_align_corners(align_corners)
-                .with_output_size(size),
-        );
+        return resize_bilinear_matmul(x, size, align_corners);
     }
     Tensor::<4>::from_dispatch(<Dispatch as ResizeBackend>::resize_bilinear(
         x.into_dispatch(),
         size,
         align_corners,
     ))
+}
+
+/// The interpolation matrix R `[n_out, n_in]` of one axis: row o holds 1 − λ at i₀ and λ at i₁.
+fn axis_matrix(n_in: usize, n_out: usize, align_corners: bool) -> Vec<f32> {
+    let mut r = vec![0.0f32; n_out * n_in];
+    if n_in == 0 {
+        return r;
+    }
+    for (o, (i0, i1, l)) in taps(n_in, n_out, align_corners).into_iter().enumerate() {
+        r[o * n_in + i0] += 1.0 - l;
+        r[o * n_in + i1] += l;
+    }
+    r
+}
+
+/// The same resize as two matrix products, out = R_h · x · R_wᵀ, with burn's generic (and
+/// differentiable) matmul: burn 0.22's GPU backends have no backward pass for bilinear
+/// `interpolate`. Equal to the kernel up to rounding.
+///
+/// # Shapes
+/// `x` `[N, C, H, W]` → `[N, C, size[0], size[1]]`
+pub fn resize_bilinear_matmul(
+    x: Tensor<4>,
+    [ho, wo]: [usize; 2],
+    align_corners: bool,
+) -> Tensor<4> {
+    let [n, c, h, w] = x.dims();
+    let device = x.device();
+    let rw_t = Tensor::<2>::from_data(
+        TensorData::new(axis_matrix(w, wo, align_corners), [wo, w]),
+        &device,
+    )
+    .transpose()
+    .unsqueeze::<4>()
+    .expand([n, c, w, wo]);
+    let rh = Tensor::<2>::from_data(
+        TensorData::new(axis_matrix(h, ho, align_corners), [ho, h]),
+        &device,
+    )
+    .unsqueeze::<4>()
+    .expand([n, c, ho, h]);
+    rh.matmul(x.matmul(rw_t))
 }
