@@ -72,6 +72,24 @@ fn assert_close(what: &str, cpu: &[f32], gpu: &[f32], tol: f64) {
     );
 }
 
+/// Every parameter's gradient close on both devices; parameters without one (BatchNorm's
+/// running statistics) must lack it on both. Returns how many were compared.
+fn assert_grads_close(what: &str, cpu: &[Option<Vec<f32>>], gpu: &[Option<Vec<f32>>]) -> usize {
+    assert_eq!(cpu.len(), gpu.len());
+    let mut compared = 0;
+    for (k, (c, g)) in cpu.iter().zip(gpu).enumerate() {
+        match (c, g) {
+            (Some(c), Some(g)) => {
+                assert_close(&format!("{what} {k}"), c, g, GRAD_TOL);
+                compared += 1;
+            }
+            (None, None) => {}
+            _ => panic!("{what} {k}: a gradient on one device only"),
+        }
+    }
+    compared
+}
+
 /// One training example of the fixture dataset at κ = 0.25 (the Top-K masks and the
 /// interpolation are exercised).
 fn example(data: &std::path::Path) -> (PerceptionConfig, Example) {
@@ -146,18 +164,7 @@ fn model_forward_and_backward_equal_the_cpu() {
     assert_close("segmentation logits", &seg_c, &seg_g, FORWARD_TOL);
     assert_close("flow", &flow_c, &flow_g, FORWARD_TOL);
     assert_close("loss", &loss_c, &loss_g, FORWARD_TOL);
-    assert_eq!(grads_c.len(), grads_g.len());
-    let mut compared = 0;
-    for (k, (c, g)) in grads_c.iter().zip(&grads_g).enumerate() {
-        match (c, g) {
-            (Some(c), Some(g)) => {
-                assert_close(&format!("gradient of parameter {k}"), c, g, GRAD_TOL);
-                compared += 1;
-            }
-            (None, None) => {}
-            _ => panic!("parameter {k} has a gradient on one device only"),
-        }
-    }
+    let compared = assert_grads_close("gradient of parameter", &grads_c, &grads_g);
     assert!(compared > 50, "{compared} gradients compared");
 
     // GPU → file → CPU: the same parameter values, bit for bit.
@@ -278,18 +285,6 @@ fn importance_net_equals_the_cpu() {
     let (lg, sg, gg) = run(gpu().autodiff());
     assert_close("φ_RGB logits", &lc, &lg, FORWARD_TOL);
     assert_close("BCE loss", &sc, &sg, FORWARD_TOL);
-    assert_eq!(gc.len(), gg.len());
-    let mut compared = 0;
-    for (k, (c, g)) in gc.iter().zip(&gg).enumerate() {
-        match (c, g) {
-            (Some(c), Some(g)) => {
-                assert_close(&format!("φ_RGB gradient {k}"), c, g, GRAD_TOL);
-                compared += 1;
-            }
-            // BatchNorm's running statistics: parameters without gradients.
-            (None, None) => {}
-            _ => panic!("φ_RGB parameter {k} has a gradient on one device only"),
-        }
-    }
+    let compared = assert_grads_close("φ_RGB gradient", &gc, &gg);
     assert!(compared >= 4, "{compared} gradients compared");
 }
