@@ -290,9 +290,38 @@ impl<'a> LatencyScorer<'a> {
 mod simd {
     use crate::C64;
 
+    /// `fn name(args) -> ret { body }`, dispatched at run time: the body compiled with AVX2
+    /// where the CPU has it (wider lanes, the same IEEE operations), else as is.
+    macro_rules! avx2_dispatch {
+        (
+            $(#[$doc:meta])*
+            fn $name:ident($($arg:ident: $ty:ty),* $(,)?) $(-> $ret:ty)? $body:block
+        ) => {
+            $(#[$doc])*
+            #[allow(clippy::too_many_arguments)]
+            pub(super) fn $name($($arg: $ty),*) $(-> $ret)? {
+                #[inline(always)]
+                #[allow(clippy::too_many_arguments)]
+                fn body($($arg: $ty),*) $(-> $ret)? $body
+                #[cfg(target_arch = "x86_64")]
+                #[target_feature(enable = "avx2")]
+                #[allow(clippy::too_many_arguments)]
+                unsafe fn avx2($($arg: $ty),*) $(-> $ret)? {
+                    body($($arg),*)
+                }
+                #[cfg(target_arch = "x86_64")]
+                if std::arch::is_x86_feature_detected!("avx2") {
+                    // SAFETY: AVX2 is present.
+                    return unsafe { avx2($($arg),*) };
+                }
+                body($($arg),*)
+            }
+        };
+    }
+
+    avx2_dispatch! {
     /// out[r][e] = (Σ_t H[r][t](e)·w_t)·(1/σ), the sum from zero in t order.
-    #[allow(clippy::too_many_arguments)]
-    pub(super) fn columns(
+    fn columns(
         shape: [usize; 3],
         hr: &[f64],
         hi: &[f64],
@@ -301,40 +330,7 @@ mod simd {
         out_re: &mut [f64],
         out_im: &mut [f64],
     ) {
-        #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: AVX2 is present.
-            return unsafe { columns_avx2(shape, hr, hi, w, inv_sigma, out_re, out_im) };
-        }
-        columns_body(shape, hr, hi, w, inv_sigma, out_re, out_im)
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    #[allow(clippy::too_many_arguments)]
-    unsafe fn columns_avx2(
-        shape: [usize; 3],
-        hr: &[f64],
-        hi: &[f64],
-        w: &[C64],
-        inv_sigma: f64,
-        out_re: &mut [f64],
-        out_im: &mut [f64],
-    ) {
-        columns_body(shape, hr, hi, w, inv_sigma, out_re, out_im)
-    }
-
-    #[inline(always)]
-    #[allow(clippy::too_many_arguments)]
-    fn columns_body(
-        [rx, tx, res]: [usize; 3],
-        hr: &[f64],
-        hi: &[f64],
-        w: &[C64],
-        inv_sigma: f64,
-        out_re: &mut [f64],
-        out_im: &mut [f64],
-    ) {
+        let [rx, tx, res] = shape;
         for r in 0..rx {
             let ore = &mut out_re[r * res..(r + 1) * res];
             let oim = &mut out_im[r * res..(r + 1) * res];
@@ -358,10 +354,13 @@ mod simd {
         }
     }
 
+    }
+
+    avx2_dispatch! {
     /// Per RE: A = I + HᴴH/σ² (lower triangle), its LDLᴴ in place, M = L⁻¹, and
     /// logs[u][e] = log₂ max(1, 1/[A⁻¹]_uu), [A⁻¹]_uu = Σ_j |M_ju|²/d_j. False when some A(e)
     /// is not positive definite.
-    pub(super) fn mmse_logs(
+    fn mmse_logs(
         shape: [usize; 3],
         cols: &[(&[f64], &[f64])],
         a: [&mut [f64]; 2],
@@ -369,36 +368,9 @@ mod simd {
         d: &mut [f64],
         logs: &mut [f64],
     ) -> bool {
-        #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: AVX2 is present.
-            return unsafe { mmse_logs_avx2(shape, cols, a, m, d, logs) };
-        }
-        mmse_logs_body(shape, cols, a, m, d, logs)
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    unsafe fn mmse_logs_avx2(
-        shape: [usize; 3],
-        cols: &[(&[f64], &[f64])],
-        a: [&mut [f64]; 2],
-        m: [&mut [f64]; 2],
-        d: &mut [f64],
-        logs: &mut [f64],
-    ) -> bool {
-        mmse_logs_body(shape, cols, a, m, d, logs)
-    }
-
-    #[inline(always)]
-    fn mmse_logs_body(
-        [n, rx, res]: [usize; 3],
-        cols: &[(&[f64], &[f64])],
-        [a_re, a_im]: [&mut [f64]; 2],
-        [m_re, m_im]: [&mut [f64]; 2],
-        d: &mut [f64],
-        logs: &mut [f64],
-    ) -> bool {
+        let [n, rx, res] = shape;
+        let [a_re, a_im] = a;
+        let [m_re, m_im] = m;
         let row = |idx: usize| idx * res..(idx + 1) * res;
         // A = I + HᴴH/σ²: a[i][k] = Σ_r conj(h_i[r])·h_k[r] (from zero, r order), + 1 or + 0.
         for i in 0..n {
@@ -499,6 +471,7 @@ mod simd {
             }
         }
         true
+    }
     }
 }
 

@@ -15,6 +15,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use bhu_opt::agent::{best_candidate, condition, project, Agent};
+use bhu_opt::baselines::efficiency as search_share;
 use bhu_opt::env::Environment;
 use bhu_opt::utility::UtilityTable;
 use burn::tensor::Device;
@@ -109,7 +110,7 @@ fn profile(
                     .step(f, a, &env.frames[f].labels[a].codewords)?
                     .link
                     .max_latency_s();
-                efficiency += if ld > 0.0 { (ls / ld).min(1.0) } else { 1.0 };
+                efficiency += search_share(ls, ld);
             }
             for (acc, (a, b)) in t.iter_mut().zip([(t0, t1), (t1, t2), (t2, t3), (t3, t4)]) {
                 *acc += (b - a).as_secs_f64();

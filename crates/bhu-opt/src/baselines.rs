@@ -293,7 +293,7 @@ pub fn evaluate(
 }
 
 /// search/DDIM latency of one frame, at most 1 (the search is optimal).
-fn efficiency(search_s: f64, ddim_s: f64) -> f64 {
+pub fn efficiency(search_s: f64, ddim_s: f64) -> f64 {
     if ddim_s > 0.0 {
         (search_s / ddim_s).min(1.0)
     } else {
